@@ -1,0 +1,168 @@
+"""One reconstruction cycle (section 2.1.1, steps 3, 4 and 6; section 2.3.1).
+
+The cycle owns the accumulated cloud P^a, the view-selection state V and, where the
+source has one, the ground truth P^o. Planners read its :class:`CycleState`; they never
+modify it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.geometry.metrics import information_gain, intersection_mask, new_points
+from sslnbv.geometry.pose import Pose
+from sslnbv.world.sources import ViewSource
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One captured view: its candidate index, camera pose and cloud P^c."""
+
+    view: int
+    pose: Pose
+    points: np.ndarray
+
+
+@dataclass
+class CycleState:
+    """What a planner may see after ``step`` views.
+
+    Attributes
+    ----------
+    accumulated : (n, 3) float
+        P^a_t, world frame.
+    visited : (M,) bool
+        The view-selection state V_t.
+    history : list of int
+        Visited views in order; ``history[0]`` is the start view.
+    ig : list of float
+        Measured IG (Eq. 2) of each visited view; 1.0 for the start view.
+    recon_ratio : list of float
+        R after each view (empty where the source has no ground truth).
+    observations : list of Observation
+        Every capture of the cycle, for planners that build their own map.
+    """
+
+    accumulated: np.ndarray
+    visited: np.ndarray
+    history: list[int] = field(default_factory=list)
+    ig: list[float] = field(default_factory=list)
+    recon_ratio: list[float] = field(default_factory=list)
+    observations: list[Observation] = field(default_factory=list)
+
+    @property
+    def step(self) -> int:
+        """Views taken so far."""
+        return len(self.history)
+
+    @property
+    def view_state(self) -> np.ndarray:
+        """V_t as a float vector (1 = visited), the network's second input."""
+        return self.visited.astype(np.float32)
+
+
+class ReconstructionCycle:
+    """A plant reconstruction cycle over a :class:`ViewSource`."""
+
+    def __init__(self, source: ViewSource, n_views: int) -> None:
+        self.source = source
+        self.n_views = n_views
+        gt = source.ground_truth()
+        self.ground_truth = None if gt is None or len(gt) == 0 else gt
+        self._gt_tree = None if self.ground_truth is None else cKDTree(self.ground_truth)
+        self._clear()
+
+    # -- what planners may read ---------------------------------------------------------
+    @property
+    def candidates(self) -> tuple[Pose, ...]:
+        return self.source.candidates
+
+    @property
+    def camera(self) -> CameraIntrinsics:
+        return self.source.camera
+
+    @property
+    def delta_m(self) -> float:
+        return self.source.delta_m
+
+    @property
+    def n_candidates(self) -> int:
+        return len(self.source.candidates)
+
+    @property
+    def done(self) -> bool:
+        return self.state.step >= self.n_views
+
+    # -- the cycle ----------------------------------------------------------------------
+    def reset(self, start_view: int) -> CycleState:
+        """Empty P^a and V, then observe the start view."""
+        self._clear()
+        return self.step(start_view)
+
+    def _clear(self) -> None:
+        self.state = CycleState(np.zeros((0, 3)), np.zeros(self.n_candidates, dtype=bool))
+        self._acc_tree: cKDTree | None = None
+        self._covered = None if self.ground_truth is None else np.zeros(
+            len(self.ground_truth), dtype=bool)
+
+    def step(self, view: int) -> CycleState:
+        """Move to ``view``: capture P^c (step 3), measure its IG by Eq. 2 (step 4), fuse it
+        into P^a and mark it in V (step 6), and update R."""
+        self._check_view(view)
+        cloud = self.capture(view)
+        fresh = new_points(cloud, self._acc_reference(), self.delta_m)
+        s = self.state
+        s.ig.append(float(len(fresh) / len(cloud)) if len(cloud) else 0.0)
+        s.accumulated = np.vstack([s.accumulated, fresh])
+        s.visited[view] = True
+        s.history.append(view)
+        s.observations.append(Observation(view, self.candidates[view], cloud))
+        self._acc_tree = None  # P^a changed: rebuild lazily
+        if self._covered is not None and len(fresh):
+            self._covered |= intersection_mask(self.ground_truth, fresh, self.delta_m)
+            # ^ R only grows through P^n: points of P^c already in P^a add no coverage.
+        if self._covered is not None:
+            s.recon_ratio.append(float(self._covered.mean()))
+        return s
+
+    def capture(self, view: int) -> np.ndarray:
+        """P^c at ``view`` without fusing it; a failing capture counts as an empty view."""
+        try:
+            return self.source.capture(view)
+        except (OSError, ValueError, RuntimeError) as err:
+            log.warning("view %d could not be captured (%s); treated as empty", view, err)
+            return np.zeros((0, 3))
+
+    # -- labels for the oracles and for PC-NBV's strong supervision ---------------------
+    def candidate_ig(self, view: int) -> float:
+        """True Eq. (2) IG of ``view`` against the current P^a (captures, does not fuse)."""
+        return information_gain(self.capture(view), self._acc_reference(), self.delta_m)
+
+    def coverage_gain(self, view: int) -> float:
+        """Share of P^o that ``view`` would add to R (the Oracle's criterion)."""
+        if self._covered is None:
+            raise ValueError("coverage needs a ground truth; this source has none")
+        fresh = new_points(self.capture(view), self._acc_reference(), self.delta_m)
+        if len(fresh) == 0:
+            return 0.0
+        open_gt = np.flatnonzero(~self._covered)
+        gained = intersection_mask(self.ground_truth[open_gt], fresh, self.delta_m)
+        return float(np.count_nonzero(gained) / len(self.ground_truth))
+
+    def _acc_reference(self) -> cKDTree | np.ndarray:
+        if self._acc_tree is None and len(self.state.accumulated):
+            self._acc_tree = cKDTree(self.state.accumulated)
+        return self._acc_tree if self._acc_tree is not None else self.state.accumulated
+
+    def _check_view(self, view: int) -> None:
+        if not 0 <= view < self.n_candidates:
+            raise ValueError(f"view {view} out of range: {self.n_candidates} candidates")
+        if self.state.visited[view]:
+            raise ValueError(f"view {view} was already visited in this cycle")

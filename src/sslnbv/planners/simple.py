@@ -1,0 +1,54 @@
+"""The non-NBV baselines of section 2.2.4: Random and Pre-defined."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sslnbv.env.cycle import CycleState, ReconstructionCycle
+from sslnbv.planners.base import Planner, register_planner, unvisited
+
+ZIGZAG_HEIGHTS: tuple[int, ...] = (0, 1, 2, 1, 0, 1, 2, 1, 0, 1, 2)
+"""Height index of a1..a11 in the Pre-defined zigzag {a1h1, a2h2, a3h3, a4h2, a5h1, ...}."""
+
+
+@register_planner("random")
+class RandomPlanner(Planner):
+    """A uniformly random unvisited candidate (section 2.2.4, planner 3)."""
+
+    def select(self, state: CycleState) -> int:
+        return int(self.rng.choice(unvisited(state)))
+
+
+def zigzag_views(grid_shape: tuple[int, int]) -> list[int]:
+    """Candidate indices of the zigzag over (n_angles, n_heights) (index = a * H + h).
+
+    The height pattern h1 h2 h3 h2 h1 ... is the paper's for 11 angles and 3 heights and
+    continues periodically for other grids.
+    """
+    n_angles, n_heights = grid_shape
+    period = max(2 * (n_heights - 1), 1)
+    heights = [min(a % period, period - a % period) for a in range(n_angles)]
+    return [a * n_heights + h for a, h in enumerate(heights)]
+
+
+@register_planner("predefined")
+class PredefinedPlanner(Planner):
+    """The zigzag of 11 views; each cycle visits n of them, drawn without repetition and in
+    random order (section 2.2.4, planner 4)."""
+
+    def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
+        super().reset(cycle, rng)
+        grid = getattr(getattr(cycle.source, "scenario", None), "grid_shape", None)
+        if grid is None and cycle.n_candidates == 33:
+            grid = (11, 3)
+        if grid is None:
+            raise ValueError("the pre-defined planner needs a cylinder candidate grid "
+                             "(angles x heights); custom view sets have none")
+        self.sequence = list(rng.permutation(zigzag_views(grid)))
+
+    def select(self, state: CycleState) -> int:
+        # The start view is random; after it, the remaining zigzag views in random order.
+        for view in self.sequence:
+            if not state.visited[view]:
+                return int(view)
+        return int(self.rng.choice(unvisited(state)))  # zigzag exhausted (n > 11)

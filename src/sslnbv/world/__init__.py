@@ -1,0 +1,1 @@
+"""Plants, scenarios, the simulated sensor and pre-collected datasets."""
