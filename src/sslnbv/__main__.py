@@ -1,0 +1,3 @@
+from sslnbv.cli import main
+
+main()

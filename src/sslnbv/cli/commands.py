@@ -1,0 +1,179 @@
+"""The commands of CONTRACT.md: world (plants, scan, collect), evaluation and learning."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from sslnbv.cli import command, emit_json
+from sslnbv.progress import console, progress_bar
+
+SCENARIO_HELP = "Scenario: s1, s2 or rw (paper section 2.2)."
+VIEWS_FILE_HELP = "Custom candidate set: one pose 'x y z qx qy qz qw' per line, or JSON."
+
+
+def _scenario(name: str, views_file: Path | None):
+    from sslnbv.world.scenarios import get_scenario
+
+    return get_scenario(name, views_file)
+
+
+def _csv(text: str | None) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()] if text else []
+
+
+@command
+def plants(
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    calibrate: bool = typer.Option(False, help="Measure planner difficulty on S1 (slow)."),
+    reps: int = typer.Option(20, help="Cycles per plant class for --calibrate."),
+    seed: int = typer.Option(0, help="Seed of --calibrate."),
+    workers: int = typer.Option(0, help="Worker processes for --calibrate (0: all cores)."),
+) -> None:
+    """List the built-in plant models (T1-T10 tomato, P1-P3 pepper)."""
+    from sslnbv.world.plants import list_plants
+
+    rows = list_plants()
+    report = None
+    if calibrate:
+        from sslnbv.evaluation.calibration import calibrate_plants
+
+        report = calibrate_plants(reps=reps, seed=seed, workers=workers or None)
+    if json_out:
+        emit_json({"plants": rows, **({"calibration": report} if report else {})})
+        return
+    from rich.table import Table
+
+    table = Table(title="Built-in plants")
+    for col in ("id", "species", "class", "height_m", "triangles"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(r["id"], r["species"], r["class"], f"{r['height_m']:.3f}",
+                      str(r["triangles"]))
+    console.print(table)
+    if report:
+        from sslnbv.evaluation.calibration import calibration_table
+
+        console.print(calibration_table(report))
+
+
+@command
+def scan(
+    plant: str = typer.Option(..., help="Built-in id (T3) or a mesh file."),
+    scenario: str = typer.Option("s1", help=SCENARIO_HELP),
+    views: str = typer.Option(..., help="Candidate view indices, e.g. 0,11,22."),
+    pose: str = typer.Option("0,0,0", help="Plant pose DX,DY,THETA_DEG."),
+    out: Path | None = typer.Option(None, help="Write the fused cloud to this PLY file."),
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    units: str | None = typer.Option(None, help="m or mm, where a mesh file does not say."),
+    views_file: Path | None = typer.Option(None, help=VIEWS_FILE_HELP),
+    seed: int = typer.Option(0, help="Seed of the sensor noise (RW)."),
+) -> None:
+    """Simulate the camera at candidate views and fuse the clouds."""
+    from sslnbv.env.factory import CycleFactory
+    from sslnbv.geometry.cloud import write_ply
+    from sslnbv.world.scenarios import Placement
+
+    scen = _scenario(scenario, views_file)
+    try:
+        dx, dy, theta = (float(x) for x in pose.split(","))
+        indices = [int(v) for v in _csv(views)]
+    except ValueError:
+        raise ValueError("--pose needs DX,DY,THETA_DEG and --views integers, "
+                         "e.g. --pose 0.02,-0.04,40 --views 0,11,22") from None
+    if not indices:
+        raise ValueError("--views needs at least one view index")
+    base = np.asarray(scen.plant_base_m)
+    placement = Placement((base[0] + dx, base[1] + dy, base[2]), theta)
+    factory = CycleFactory(scen, (plant,), units=units)
+    cycle = factory.simulate(plant, placement, np.random.default_rng(seed))
+    state = cycle.reset(indices[0])
+    for v in indices[1:]:
+        state = cycle.step(v)
+    if out is not None:
+        write_ply(out, state.accumulated)
+    result = {"points": int(len(state.accumulated)), "ig": [round(g, 6) for g in state.ig],
+              "recon_ratio": [round(r, 6) for r in state.recon_ratio]}
+    if json_out:
+        emit_json(result)
+    else:
+        for i, v in enumerate(indices):
+            console.print(f"view {v:3d}: IG {state.ig[i]:.4f}   R {state.recon_ratio[i]:.4f}")
+        console.print(f"fused cloud: {result['points']} points")
+
+
+@command
+def collect(
+    scenario: str = typer.Option("s1", help=SCENARIO_HELP),
+    plants_: str = typer.Option(..., "--plants", help="Plants, e.g. T1,T2 or mesh files."),
+    out: Path = typer.Option(..., help="Dataset directory to write."),
+    poses: int = typer.Option(4, help="Random plant poses per plant (RW: its 4 rotations)."),
+    seed: int = typer.Option(0, help="Seed of the poses and the sensor noise."),
+    units: str | None = typer.Option(None, help="m or mm, where a mesh file does not say."),
+    views_file: Path | None = typer.Option(None, help=VIEWS_FILE_HELP),
+) -> None:
+    """Write a pre-collected dataset: every candidate view of every plant pose."""
+    from sslnbv.env.factory import CycleFactory
+    from sslnbv.world.dataset import collect_dataset, default_placements
+
+    scen = _scenario(scenario, views_file)
+    rng = np.random.default_rng(seed)
+    factory = CycleFactory(scen, tuple(_csv(plants_)), units=units)
+    sources = {}
+    for plant in factory.plants:
+        name = Path(plant).stem if Path(plant).suffix else plant
+        for placement in default_placements(scen, poses, rng):
+            sources[(name, placement.label())] = factory.source(plant, placement, rng)
+    with progress_bar("collecting views", len(sources) * scen.n_candidates) as advance:
+        collect_dataset(out, scen, sources, on_view=advance)
+    console.print(f"dataset written to {out} ({len(sources)} plant poses)")
+
+
+@command
+def evaluate(
+    scenario: str = typer.Option("s1", help=SCENARIO_HELP),
+    planner: str = typer.Option(..., help="random, predefined, oracle, ig-oracle, voxel, "
+                                         "pcnbv or sslnbv."),
+    checkpoint: Path | None = typer.Option(None, help="Checkpoint of pcnbv / sslnbv."),
+    folds: str | None = typer.Option(None, help="Folds to run, e.g. 1,3 (default: all)."),
+    reps: int = typer.Option(50, help="Repetitions per fold."),
+    plants_: str | None = typer.Option(None, "--plants", help="Test plants instead of folds "
+                                       "(ids or mesh files): one fold of these."),
+    dataset: Path | None = typer.Option(None, help="Replay a pre-collected dataset."),
+    out: Path = typer.Option(..., help="Result directory."),
+    seed: int = typer.Option(0, help="Seed of poses and start views (paired across planners)."),
+    workers: int = typer.Option(0, help="Worker processes (0: all cores)."),
+    compare: str | None = typer.Option(None, help="Other result dirs to plot with this one."),
+    units: str | None = typer.Option(None, help="m or mm, where a mesh file does not say."),
+    views_file: Path | None = typer.Option(None, help=VIEWS_FILE_HELP),
+    json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout."),
+) -> None:
+    """Reconstruction cycles with one planner over the K-fold test sets."""
+    from sslnbv.evaluation.crossval import evaluate_planner
+
+    summary = evaluate_planner(
+        scenario=_scenario(scenario, views_file), planner=planner, out_dir=out,
+        checkpoint=checkpoint, folds=[int(f) for f in _csv(folds)] or None, reps=reps,
+        plants=tuple(_csv(plants_)) or None, dataset=dataset, seed=seed,
+        workers=workers or None, units=units, compare=[Path(d) for d in _csv(compare)])
+    if json_out:
+        emit_json(summary)
+    else:
+        console.print(f"{planner}: views to 0.8 = {summary['views_to_0.8']}, to 0.9 = "
+                      f"{summary['views_to_0.9']}, final R = {summary['final_recon_ratio']:.3f}"
+                      f"  ->  {out}")
+
+
+@command
+def plot(
+    dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate`."),
+    out: Path = typer.Option(Path("recon_ratio.png"), help="PNG to write."),
+) -> None:
+    """Plot several planners' reconstruction curves with CI bands in one figure (Fig. 7)."""
+    from sslnbv.evaluation.crossval import load_summaries
+    from sslnbv.evaluation.figures import plot_recon_curves
+
+    plot_recon_curves(load_summaries(dirs), out)
+    console.print(f"figure written to {out}")

@@ -1,0 +1,1 @@
+"""Cycles, cross-validation, statistics, figures, benchmarks and experiments."""

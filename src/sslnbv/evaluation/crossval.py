@@ -1,0 +1,78 @@
+"""K-fold cross-validation of a planner (sections 2.2.1, 2.2.2, 2.3.1)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from sslnbv.env.factory import CycleFactory
+from sslnbv.evaluation.harness import CycleRecord, plan_episodes, run_episodes, write_results
+from sslnbv.world.scenarios import Scenario
+
+
+def fold_sets(scenario: Scenario, folds: list[int] | None,
+              plants: tuple[str, ...] | None) -> dict[int, tuple[str, ...]]:
+    """Test plants by fold number: the scenario's sets, a selection of them, or ``plants``
+    as a single fold 1."""
+    if plants:
+        return {1: plants}
+    chosen = folds or list(range(1, len(scenario.folds) + 1))
+    bad = [k for k in chosen if not 1 <= k <= len(scenario.folds)]
+    if bad:
+        raise ValueError(f"fold {bad[0]} does not exist: {scenario.name} has folds "
+                         f"1..{len(scenario.folds)}")
+    return {k: scenario.folds[k - 1] for k in chosen}
+
+
+def training_plants(scenario: Scenario, fold: int) -> tuple[str, ...]:
+    """The plants a fold trains on: every scenario plant not in its test set."""
+    test = set(fold_sets(scenario, [fold], None)[fold])
+    return tuple(p for p in scenario.plants if p not in test)
+
+
+def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
+                     checkpoint: Path | None = None, folds: list[int] | None = None,
+                     reps: int = 50, plants: tuple[str, ...] | None = None,
+                     dataset: Path | None = None, seed: int = 0, workers: int | None = None,
+                     units: str | None = None, compare: list[Path] | None = None,
+                     on_done=None) -> dict:
+    """Run ``reps`` cycles per fold and write the results (CONTRACT.md).
+
+    ``checkpoint`` may contain ``{fold}``: each fold then loads its own network, trained
+    without its test plants.
+    """
+    from sslnbv.progress import progress_bar
+
+    sets = fold_sets(scenario, folds, plants)
+    all_plants = tuple(sorted({p for s in sets.values() for p in s}))
+    factory = CycleFactory(scenario, all_plants, dataset=dataset, units=units)
+    episodes = plan_episodes(scenario, sets, reps, seed, dataset)
+    t0 = time.perf_counter()
+    records: list[CycleRecord] = []
+    with progress_bar(f"{planner} on {scenario.name}", len(episodes)) as advance:
+        for fold in sets:
+            kwargs = {"checkpoint": Path(str(checkpoint).format(fold=fold))} if checkpoint else {}
+            group = [e for e in episodes if e.fold == fold]
+            records += run_episodes(factory, planner, group, kwargs, workers, on_done or advance)
+    extra = {"folds": list(sets), "test_plants": [list(s) for s in sets.values()],
+             "wall_time_s": round(time.perf_counter() - t0, 2), "seed": seed,
+             "checkpoint": str(checkpoint) if checkpoint else None,
+             "dataset": str(dataset) if dataset else None}
+    summary = write_results(Path(out_dir), records, scenario.name, planner, extra)
+    if compare:
+        from sslnbv.evaluation.figures import plot_recon_curves
+
+        plot_recon_curves([summary, *load_summaries(compare)], Path(out_dir) / "compare.png")
+    return summary
+
+
+def load_summaries(dirs: list[Path]) -> list[dict]:
+    """``summary.json`` of each result directory, with a clear error for a missing one."""
+    out = []
+    for d in dirs:
+        path = Path(d) / "summary.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{d} holds no summary.json: run `sslnbv evaluate` first")
+        out.append(json.loads(path.read_text()))
+    return out

@@ -1,0 +1,40 @@
+"""Statistics on known inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from sslnbv.evaluation.stats import mean_ci95, paired_test, summarize, views_to
+
+
+def test_mean_ci95_known_values():
+    values = np.array([[0.1, 0.5], [0.3, 0.7], [0.5, 0.9]])
+    mean, ci = mean_ci95(values)
+    np.testing.assert_allclose(mean, [0.3, 0.7])
+    half = sps.t.ppf(0.975, 2) * 0.2 / np.sqrt(3)
+    np.testing.assert_allclose(ci[:, 1] - mean, [half, half])
+
+
+def test_views_to_threshold():
+    curve = np.array([0.5, 0.79, 0.8, 0.95])
+    assert views_to(curve, 0.8) == 3
+    assert views_to(curve, 0.9) == 4
+    assert views_to(curve, 0.99) is None
+
+
+def test_paired_test_detects_a_consistent_difference():
+    rng = np.random.default_rng(0)
+    a = rng.random(30)
+    assert paired_test(a + 0.05 + 0.001 * rng.random(30), a) < 1e-6
+    assert paired_test(a, a) == 1.0
+
+
+def test_summarize_contract_keys():
+    recon = np.array([[0.5, 0.85, 0.92], [0.6, 0.8, 0.9]])
+    s = summarize(recon, np.array([0.01, 0.03]))
+    assert s["views_to_0.8"] == 2 and s["views_to_0.9"] == 3
+    assert s["final_recon_ratio"] == pytest.approx(0.91)
+    assert s["plan_time_s_median"] == pytest.approx(0.02)
+    assert len(s["recon_ratio_ci95"]) == 3

@@ -1,0 +1,88 @@
+"""Scenarios, the simulated sensor and view sources."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sslnbv.geometry.pose import Pose
+from sslnbv.world.scenarios import get_scenario, read_views_file
+from sslnbv.world.sensor import NoiseModel, RaycastScene, add_noise, place_points
+from sslnbv.world.sources import SimulatedSource
+
+
+def test_s1_candidates_geometry():
+    s1 = get_scenario("s1")
+    cands = s1.candidates()
+    assert len(cands) == 33 and s1.grid_shape == (11, 3)
+    pos = np.array([c.position_m for c in cands])
+    np.testing.assert_allclose(np.hypot(pos[:, 0], pos[:, 1]), 0.6)
+    assert sorted(set(pos[:, 2].round(3))) == [0.04, 0.25, 0.46]
+    for c in cands:  # horizontal, facing the z axis
+        f = c.forward
+        assert abs(f[2]) < 1e-9
+        np.testing.assert_allclose(f[:2], -c.position_m[:2] / np.linalg.norm(c.position_m[:2]))
+    assert cands[3 * 3 + 1].position_m[2] == pytest.approx(0.25)  # a4h2 -> index 10
+
+
+def test_placements_follow_the_grids():
+    rng = np.random.default_rng(0)
+    s1, s2, rw = (get_scenario(n) for n in ("s1", "s2", "rw"))
+    for _ in range(50):
+        p = s1.sample_placement(rng)
+        assert max(abs(p.offset_m[0]), abs(p.offset_m[1])) <= 0.1 + 1e-9
+        assert np.isclose(p.offset_m[0] / 0.02, round(p.offset_m[0] / 0.02))
+        assert p.theta_deg % 20 == 0
+        assert max(abs(x) for x in s2.sample_placement(rng).offset_m[:2]) <= 0.3 + 1e-9
+    assert {p.theta_deg for p in rw.placements()} == {0, 90, 180, 270}
+    assert rw.placements()[0].offset_m == (0.9, 0.0, 0.65)
+
+
+def test_rw_views_semicylinder():
+    rw = get_scenario("rw")
+    pos = np.array([c.position_m for c in rw.candidates()])
+    rel = pos[:, :2] - np.array([0.9, 0.0])
+    np.testing.assert_allclose(np.hypot(*rel.T), 0.45)
+    ang = np.degrees(np.arctan2(rel[:, 1], -rel[:, 0]))
+    assert ang.min() == pytest.approx(-60) and ang.max() == pytest.approx(60)
+    assert rw.n_views == 15 and rw.delta_m == 0.01
+
+
+def test_views_file_json_and_text(tmp_path):
+    rows = [[0.5, 0, 0.2, 0, 0, 0, 1], [0, 0.5, 0.2, 0, 0, 0.7071, 0.7071]]
+    (tmp_path / "v.json").write_text(json.dumps(rows))
+    (tmp_path / "v.txt").write_text("# x y z qx qy qz qw\n" + "\n".join(
+        " ".join(map(str, r)) for r in rows))
+    for name in ("v.json", "v.txt"):
+        poses = read_views_file(tmp_path / name)
+        assert len(poses) == 2 and isinstance(poses[0], Pose)
+    assert get_scenario("s1", tmp_path / "v.txt").n_candidates == 2
+    (tmp_path / "bad.txt").write_text("0 0 0 0 0 0 0\n")
+    with pytest.raises(ValueError, match="bad pose"):
+        read_views_file(tmp_path / "bad.txt")
+
+
+def test_capture_sees_the_plant_and_empty_view_is_empty(toy, small_s1):
+    rng = np.random.default_rng(0)
+    placement = small_s1.placements()[0]
+    source = SimulatedSource(toy, small_s1, placement, rng)
+    cloud = source.capture(4)
+    assert len(cloud) > 100
+    # every point lies on the plant: close to the placed mesh's vertices' bounding box
+    verts = place_points(toy.vertices, placement.offset_m, placement.theta_deg)
+    assert np.all(cloud >= verts.min(0) - 0.005) and np.all(cloud <= verts.max(0) + 0.005)
+    away = Pose(np.array([0.6, 0, 0.2]), np.array([0, 0.7071068, 0, 0.7071068]))
+    scene = RaycastScene(verts, toy.triangles)
+    assert len(source.sensor.capture(scene, away)) == 0
+
+
+def test_noise_model_perturbs_depth():
+    depth = np.full((40, 40), 0.6)
+    depth[:, 20:] = np.inf
+    noisy = add_noise(depth, NoiseModel(), np.random.default_rng(0))
+    finite = np.isfinite(noisy[:, :19])
+    assert 0.9 < finite.mean() < 1.0  # dropout
+    sd = np.std(noisy[:, :19][finite])
+    assert 0.0005 < sd < 0.01  # axial noise of sigma(0.6 m) ~ 1.3 mm
