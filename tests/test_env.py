@@ -108,3 +108,23 @@ def test_registry_lists_and_rejects():
     assert {"random", "predefined", "oracle", "ig-oracle"} <= set(planner_names())
     with pytest.raises(ValueError, match="unknown planner"):
         make_planner("nope")
+
+
+def test_gymnasium_env_api(make_cycle):
+    from gymnasium.utils.env_checker import check_env
+
+    from sslnbv.env.gym import NBVEnv
+
+    env = NBVEnv(lambda rng: make_cycle(int(rng.integers(1000))), 33, n_points=64)
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=0, options={"start_view": 2})
+    assert obs["points"].shape == (64, 3) and obs["view_state"][2] == 1
+    _, reward, _, _, info = env.step(2)  # revisit
+    assert reward == 0.0 and info["invalid_action"]
+    steps, done = 1, False
+    while not done:
+        action = int(np.flatnonzero(obs["view_state"] == 0)[0])
+        obs, reward, done, _, info = env.step(action)
+        assert 0.0 <= reward <= 1.0
+        steps += 1
+    assert steps == 9 and info["recon_ratio"] > 0

@@ -86,3 +86,23 @@ def test_noise_model_perturbs_depth():
     assert 0.9 < finite.mean() < 1.0  # dropout
     sd = np.std(noisy[:, :19][finite])
     assert 0.0005 < sd < 0.01  # axial noise of sigma(0.6 m) ~ 1.3 mm
+
+
+def test_dataset_replay_equals_the_simulator(tmp_path, toy, toy_gt, small_s1):
+    from sslnbv.env.cycle import ReconstructionCycle
+    from sslnbv.world.dataset import collect_dataset, read_dataset_meta
+    from sslnbv.world.sources import DatasetSource
+
+    placement = small_s1.placements()[7]
+    sim = SimulatedSource(toy, small_s1, placement, np.random.default_rng(0), toy_gt)
+    collect_dataset(tmp_path, small_s1, {("toy", placement.label()): sim})
+    assert read_dataset_meta(tmp_path)["scenario"] == "s1"
+    replay = DatasetSource(tmp_path, "toy", placement.label(), small_s1)
+    runs = []
+    for source in (sim, replay):
+        cycle = ReconstructionCycle(source, 10)
+        state = cycle.reset(4)
+        for v in (15, 26, 0):
+            state = cycle.step(v)
+        runs.append((state.ig, state.recon_ratio, len(state.accumulated)))
+    assert runs[0] == runs[1]
