@@ -71,11 +71,11 @@ class Pose:
 
     def transform(self, points: np.ndarray) -> np.ndarray:
         """Map (n, 3) points from this pose's frame to the world frame."""
-        return np.asarray(points) @ self.rotation.T + self.position_m
+        return np.dot(np.asarray(points), np.ascontiguousarray(self.rotation.T)) + self.position_m
 
     def inverse_transform(self, points: np.ndarray) -> np.ndarray:
         """Map (n, 3) world points into this pose's frame."""
-        return (np.asarray(points) - self.position_m) @ self.rotation
+        return np.dot(np.asarray(points) - self.position_m, self.rotation)
 
     def to_list(self) -> list[float]:
         """``[x, y, z, qx, qy, qz, qw]``, the row format of view files."""
