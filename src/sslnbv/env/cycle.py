@@ -93,6 +93,12 @@ class ReconstructionCycle:
         return self.source.delta_m
 
     @property
+    def workspace_bounds_m(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The scenario's plant workspace, where the source knows its scenario."""
+        scenario = getattr(self.source, "scenario", None)
+        return None if scenario is None else scenario.workspace_bounds_m
+
+    @property
     def n_candidates(self) -> int:
         return len(self.source.candidates)
 

@@ -84,6 +84,14 @@ class Scenario:
     def n_candidates(self) -> int:
         return len(self.candidates())
 
+    @property
+    def workspace_bounds_m(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners of the box any plant placement of the scenario fits in
+        (plants up to 0.7 m tall and 0.25 m in radius); the Voxel-NBV map covers it."""
+        reach = self.offset_range_m + 0.25
+        base = np.asarray(self.plant_base_m)
+        return base - np.array([reach, reach, 0.02]), base + np.array([reach, reach, 0.7])
+
     def candidates(self) -> tuple[Pose, ...]:
         """The candidate set C, in the index convention of this module."""
         if self.custom_views:

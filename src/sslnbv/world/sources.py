@@ -92,6 +92,7 @@ class DatasetSource:
         if not self.dir.is_dir():
             raise FileNotFoundError(f"dataset has no captures for {plant}/{placement}: {self.dir}")
         self.candidates = read_views_file(Path(root) / "views.json")
+        self.scenario = scenario
         self.camera = scenario.camera
         self.delta_m = scenario.delta_m
         self.voxel_size_m = scenario.processing.voxel_size_m
