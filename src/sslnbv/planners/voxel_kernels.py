@@ -1,0 +1,468 @@
+"""Compiled kernels of the Voxel-NBV baseline: map update and candidate information gain.
+
+Three implementations of the same gain, selected by :mod:`sslnbv.planners.voxel`:
+
+* :func:`reference_candidate_gains` — plain numpy, slow, written to be read and trusted;
+  the tests compare the fast paths against it;
+* :func:`numba_candidate_gains` — CPU, ``parallel=True`` with ``prange`` over rays;
+* :func:`torch_candidate_gains` — any torch device (a GPU when one is passed in; the CPU
+  works too, which is how the tests check it).
+
+All three sample every ray at the same depths, look up the voxel that contains each
+sample (nearest voxel, no interpolation), and treat samples outside the grid as empty
+space that carries no gain and blocks nothing.
+
+Gain kinds (integer codes shared by the kernels)
+------------------------------------------------
+``GAIN_TRANSMITTANCE_ENTROPY`` (0)
+    ``sum T * H(p)`` with opacity ``sigmoid(1e7 (p - 0.51))`` and ``T`` the shifted
+    cumulative product of ``1 - opacity`` (the authors' code).
+``GAIN_OCCLUSION_AWARE`` (1)
+    ``sum p_vis * H(p)`` with ``p_vis`` the shifted cumulative product of ``1 - p``
+    (Isler et al. 2016).
+``GAIN_UNOBSERVED`` (2)
+    as (1), but only voxels with ``unknown_lo <= p <= unknown_hi`` add their entropy.
+
+Entropies are in nats.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numba
+import numpy as np
+
+if TYPE_CHECKING:
+    import torch
+
+GAIN_TRANSMITTANCE_ENTROPY = 0
+GAIN_OCCLUSION_AWARE = 1
+GAIN_UNOBSERVED = 2
+
+OPACITY_SHARPNESS = 1e7
+"""Slope of the opacity sigmoid of the transmittance-entropy gain."""
+OPACITY_THRESHOLD = 0.51
+"""Occupancy probability at which that sigmoid crosses 0.5."""
+_SIGMOID_CLIP = 40.0
+# exp(-40) = 4e-18 is below float64 epsilon, so clipping the sigmoid argument to +-40
+# changes 1 - opacity by less than rounding, and avoids exp overflow under fastmath.
+_MIN_TRANSMITTANCE = 1e-12
+# A ray whose transmittance fell below this has nothing left to see: its remaining
+# samples can add at most 128 * ln 2 * 1e-12 nats, far below any tolerance.
+
+_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no "nnan"/"ninf"
+
+
+# --------------------------------------------------------------------------- reference
+
+
+def _entropy_nats(p: np.ndarray) -> np.ndarray:
+    """Binary entropy in nats of occupancy probabilities ``p`` (any shape)."""
+    q = np.clip(p, 1e-300, 1.0 - 1e-16)
+    return -(q * np.log(q) + (1.0 - q) * np.log(1.0 - q))
+
+
+def _one_ray_gain(
+    probs: np.ndarray, gain_kind: int, unknown_lo: float, unknown_hi: float
+) -> float:
+    """Gain of one ray from the occupancy probabilities of its in-grid samples, in order."""
+    if gain_kind == GAIN_TRANSMITTANCE_ENTROPY:
+        arg = np.clip(OPACITY_SHARPNESS * (probs - OPACITY_THRESHOLD), -_SIGMOID_CLIP,
+                      _SIGMOID_CLIP)
+        opacity = 1.0 / (1.0 + np.exp(-arg))
+    else:
+        opacity = probs
+    transmittance = np.concatenate([[1.0], np.cumprod(1.0 - opacity)[:-1]])
+    weight = _entropy_nats(probs)
+    if gain_kind == GAIN_UNOBSERVED:
+        weight = np.where((probs >= unknown_lo) & (probs <= unknown_hi), weight, 0.0)
+    return float(np.sum(transmittance * weight))
+
+
+def reference_candidate_gains(
+    log_odds: np.ndarray,
+    grid_origin_m: np.ndarray,
+    voxel_size_m: float,
+    ray_origins_m: np.ndarray,
+    ray_directions: np.ndarray,
+    sample_depths_m: np.ndarray,
+    gain_kind: int = GAIN_TRANSMITTANCE_ENTROPY,
+    unknown_lo: float = 0.2,
+    unknown_hi: float = 0.8,
+) -> np.ndarray:
+    """Information gain of each candidate view, one ray and one sample at a time.
+
+    Parameters
+    ----------
+    log_odds : (nx, ny, nz) float
+        Occupancy log-odds of the grid.
+    grid_origin_m : (3,) float
+        World position of the grid's low corner.
+    voxel_size_m : float
+        Edge length of a voxel.
+    ray_origins_m : (c, 3) float
+        Camera centre of each candidate.
+    ray_directions : (c, r, 3) float
+        World-frame ray directions of each candidate, scaled so that a ray parameter
+        equals the depth along the optical axis.
+    sample_depths_m : (s,) float
+        Depths at which every ray is sampled, increasing.
+    gain_kind : int
+        One of the ``GAIN_*`` codes.
+    unknown_lo, unknown_hi : float
+        Probability range of "unknown" voxels, used by ``GAIN_UNOBSERVED`` only.
+
+    Returns
+    -------
+    gains : (c,) float
+        Sum of the per-ray gains of each candidate, in nats.
+    """
+    shape = np.array(log_odds.shape)
+    gains = np.zeros(len(ray_origins_m))
+    for c in range(len(ray_origins_m)):
+        for direction in ray_directions[c]:
+            points_m = ray_origins_m[c] + sample_depths_m[:, None] * direction
+            index = np.floor((points_m - grid_origin_m) / voxel_size_m).astype(np.int64)
+            inside = np.all((index >= 0) & (index < shape), axis=1)
+            if not inside.any():
+                continue
+            ix, iy, iz = index[inside].T
+            probs = 1.0 / (1.0 + np.exp(-log_odds[ix, iy, iz].astype(np.float64)))
+            gains[c] += _one_ray_gain(probs, gain_kind, unknown_lo, unknown_hi)
+    return gains
+
+
+# --------------------------------------------------------------------------- numba
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _sample_terms(
+    log_odds_value: float, gain_kind: int, unknown_lo: float, unknown_hi: float
+) -> tuple[float, float]:
+    """(entropy weight, 1 - opacity) of one sample from its voxel's log-odds."""
+    e = np.exp(-log_odds_value)
+    p = 1.0 / (1.0 + e)
+    # H(p) in nats written in log-odds: (1 - p) * l + log(1 + exp(-l)).
+    weight = (1.0 - p) * log_odds_value + np.log1p(e)
+    if gain_kind == GAIN_TRANSMITTANCE_ENTROPY:
+        arg = OPACITY_SHARPNESS * (p - OPACITY_THRESHOLD)
+        if arg > _SIGMOID_CLIP:
+            transmit = 1.0 / (1.0 + np.exp(_SIGMOID_CLIP))
+        elif arg < -_SIGMOID_CLIP:
+            transmit = 1.0
+        else:
+            transmit = 1.0 - 1.0 / (1.0 + np.exp(-arg))
+    else:
+        transmit = 1.0 - p
+        if gain_kind == GAIN_UNOBSERVED and (p < unknown_lo or p > unknown_hi):
+            weight = 0.0
+    return weight, transmit
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
+def _slab_interval(
+    origin: np.ndarray, direction: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[float, float]:
+    """Ray parameters where ``origin + t * direction`` enters and leaves the box."""
+    t_enter, t_exit = -np.inf, np.inf
+    for a in range(3):
+        if direction[a] != 0.0:
+            t0 = (lo[a] - origin[a]) / direction[a]
+            t1 = (hi[a] - origin[a]) / direction[a]
+            if t0 > t1:
+                t0, t1 = t1, t0
+            t_enter = max(t_enter, t0)
+            t_exit = min(t_exit, t1)
+        elif origin[a] < lo[a] or origin[a] > hi[a]:
+            return np.inf, -np.inf
+    return t_enter, t_exit
+
+
+@numba.njit(cache=True)
+def _ray_gain(
+    log_odds: np.ndarray, lo: np.ndarray, hi: np.ndarray, voxel_size_m: float,
+    origin: np.ndarray, direction: np.ndarray, depths_m: np.ndarray, depth_step_m: float,
+    gain_kind: int, unknown_lo: float, unknown_hi: float,
+) -> float:
+    """Gain of one ray; only the samples inside the grid's box are visited."""
+    t_enter, t_exit = _slab_interval(origin, direction, lo, hi)
+    if t_exit < t_enter:
+        return 0.0
+    # One sample of slack each side; the index check below is what decides.
+    k0 = max(0, int(np.floor((t_enter - depths_m[0]) / depth_step_m)) - 1)
+    k1 = min(len(depths_m), int(np.ceil((t_exit - depths_m[0]) / depth_step_m)) + 2)
+    nx, ny, nz = log_odds.shape
+    total, transmittance = 0.0, 1.0
+    # Runs of equal log-odds (unseen prior, cleared space) are the rule along a ray:
+    # reuse the last sample's terms instead of recomputing exp and log1p (exact).
+    last_value, weight, transmit = np.nan, 0.0, 1.0
+    for k in range(k0, k1):
+        # Same operations in the same order as the reference (no fastmath here), so a
+        # sample on a voxel face falls in the same voxel in both.
+        t = depths_m[k]
+        ix = int(np.floor((origin[0] + t * direction[0] - lo[0]) / voxel_size_m))
+        iy = int(np.floor((origin[1] + t * direction[1] - lo[1]) / voxel_size_m))
+        iz = int(np.floor((origin[2] + t * direction[2] - lo[2]) / voxel_size_m))
+        if ix < 0 or iy < 0 or iz < 0 or ix >= nx or iy >= ny or iz >= nz:
+            continue
+        value = np.float64(log_odds[ix, iy, iz])  # float32 maths would cost 1e-7 rel.
+        if value != last_value:
+            last_value = value
+            weight, transmit = _sample_terms(value, gain_kind, unknown_lo, unknown_hi)
+        total += transmittance * weight
+        transmittance *= transmit
+        if transmittance < _MIN_TRANSMITTANCE:
+            break
+    return total
+
+
+@numba.njit(cache=True, parallel=True)
+def _numba_ray_gains(
+    log_odds: np.ndarray, lo: np.ndarray, hi: np.ndarray, voxel_size_m: float,
+    ray_origins_m: np.ndarray, ray_directions: np.ndarray, depths_m: np.ndarray,
+    depth_step_m: float, gain_kind: int, unknown_lo: float, unknown_hi: float,
+) -> np.ndarray:
+    """(c, r) gain of every ray of every candidate."""
+    n_cand, n_rays = ray_directions.shape[0], ray_directions.shape[1]
+    out = np.zeros((n_cand, n_rays))
+    for flat in numba.prange(n_cand * n_rays):
+        c, r = flat // n_rays, flat % n_rays
+        out[c, r] = _ray_gain(log_odds, lo, hi, voxel_size_m, ray_origins_m[c],
+                              ray_directions[c, r], depths_m, depth_step_m,
+                              gain_kind, unknown_lo, unknown_hi)
+    return out
+
+
+def _uniform_step(sample_depths_m: np.ndarray) -> float:
+    """The spacing of evenly spaced depths (the compiled kernels need even spacing)."""
+    if len(sample_depths_m) == 1:
+        return 1.0
+    step = float(sample_depths_m[1] - sample_depths_m[0])
+    if not np.allclose(np.diff(sample_depths_m), step, rtol=1e-9, atol=1e-12) or step <= 0:
+        raise ValueError("the compiled kernels need evenly spaced, increasing sample depths")
+    return step
+
+
+def numba_candidate_gains(
+    log_odds: np.ndarray,
+    grid_origin_m: np.ndarray,
+    voxel_size_m: float,
+    ray_origins_m: np.ndarray,
+    ray_directions: np.ndarray,
+    sample_depths_m: np.ndarray,
+    gain_kind: int = GAIN_TRANSMITTANCE_ENTROPY,
+    unknown_lo: float = 0.2,
+    unknown_hi: float = 0.8,
+) -> np.ndarray:
+    """Same as :func:`reference_candidate_gains`, compiled for the CPU (numba)."""
+    lo = np.asarray(grid_origin_m, dtype=np.float64)
+    hi = lo + np.array(log_odds.shape) * voxel_size_m
+    per_ray = _numba_ray_gains(
+        log_odds, lo, hi, float(voxel_size_m),
+        np.ascontiguousarray(ray_origins_m, dtype=np.float64),
+        np.ascontiguousarray(ray_directions, dtype=np.float64),
+        np.ascontiguousarray(sample_depths_m, dtype=np.float64),
+        _uniform_step(sample_depths_m), int(gain_kind), float(unknown_lo), float(unknown_hi),
+    )
+    return per_ray.sum(axis=1)
+
+
+# --------------------------------------------------------------------------- torch
+
+
+def torch_candidate_gains(
+    log_odds: np.ndarray,
+    grid_origin_m: np.ndarray,
+    voxel_size_m: float,
+    ray_origins_m: np.ndarray,
+    ray_directions: np.ndarray,
+    sample_depths_m: np.ndarray,
+    gain_kind: int = GAIN_TRANSMITTANCE_ENTROPY,
+    unknown_lo: float = 0.2,
+    unknown_hi: float = 0.8,
+    device: str | torch.device = "cpu",
+    max_samples_per_chunk: int = 1 << 22,
+) -> np.ndarray:
+    """Same as :func:`reference_candidate_gains`, batched in torch on ``device``.
+
+    ``log_odds`` may already be a torch tensor on ``device`` (saves the upload).
+    Rays are processed in chunks of at most ``max_samples_per_chunk`` samples.
+    """
+    import torch
+
+    dev = torch.device(device)
+    grid = torch.as_tensor(log_odds, device=dev).to(torch.float64)
+    shape = torch.tensor(grid.shape, device=dev)
+    flat_grid = grid.reshape(-1)
+    lo = torch.as_tensor(np.asarray(grid_origin_m, dtype=np.float64), device=dev)
+    depths = torch.as_tensor(np.asarray(sample_depths_m, dtype=np.float64), device=dev)
+    origins = torch.as_tensor(np.asarray(ray_origins_m, dtype=np.float64), device=dev)
+    dirs = torch.as_tensor(np.asarray(ray_directions, dtype=np.float64), device=dev)
+    n_cand, n_rays = dirs.shape[:2]
+    owner = torch.arange(n_cand, device=dev).repeat_interleave(n_rays)  # (c * r,)
+    flat_origins, flat_dirs = origins[owner], dirs.reshape(-1, 3)
+    rays_per_chunk = max(1, max_samples_per_chunk // len(depths))
+    gains = torch.zeros(n_cand, dtype=torch.float64, device=dev)
+    for start in range(0, n_cand * n_rays, rays_per_chunk):
+        part = slice(start, start + rays_per_chunk)
+        points_m = (flat_origins[part, None, :]
+                    + depths[None, :, None] * flat_dirs[part, None, :])  # (r, s, 3)
+        index = torch.floor((points_m - lo) / voxel_size_m).long()
+        inside = ((index >= 0) & (index < shape)).all(dim=-1)  # (r, s)
+        index = torch.where(inside[..., None], index, torch.zeros_like(index))
+        flat = (index[..., 0] * shape[1] + index[..., 1]) * shape[2] + index[..., 2]
+        per_ray = _torch_rays_gain(flat_grid[flat], inside, gain_kind, unknown_lo,
+                                   unknown_hi)
+        gains.index_add_(0, owner[part], per_ray)
+    return gains.cpu().numpy()
+
+
+def _torch_rays_gain(
+    values: torch.Tensor, inside: torch.Tensor, gain_kind: int, unknown_lo: float,
+    unknown_hi: float,
+) -> torch.Tensor:
+    """(r,) gain of each ray of a batch from the (r, s) log-odds of its samples."""
+    import torch
+
+    probs = torch.sigmoid(values)
+    q = probs.clamp(1e-300, 1.0 - 1e-16)
+    weight = -(q * torch.log(q) + (1.0 - q) * torch.log1p(-q))
+    if gain_kind == GAIN_TRANSMITTANCE_ENTROPY:
+        arg = (OPACITY_SHARPNESS * (probs - OPACITY_THRESHOLD)).clamp(-_SIGMOID_CLIP,
+                                                                      _SIGMOID_CLIP)
+        transmit = 1.0 - torch.sigmoid(arg)
+    else:
+        transmit = 1.0 - probs
+        if gain_kind == GAIN_UNOBSERVED:
+            weight = torch.where((probs >= unknown_lo) & (probs <= unknown_hi), weight, 0.0)
+    # Outside the grid: no gain, no occlusion.
+    weight = torch.where(inside, weight, 0.0)
+    transmit = torch.where(inside, transmit, 1.0)
+    transmittance = torch.cumprod(transmit, dim=1)
+    transmittance = torch.cat([torch.ones_like(transmittance[:, :1]),
+                               transmittance[:, :-1]], dim=1)
+    return (transmittance * weight).sum(dim=1)
+
+
+# --------------------------------------------------------------------------- map update
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _mark_traversed(
+    flags: np.ndarray, lo: np.ndarray, hi: np.ndarray, voxel_size_m: float,
+    start_m: np.ndarray, end_m: np.ndarray,
+) -> None:
+    """Set ``flags`` to 1 in every voxel the segment start -> end crosses (3D DDA)."""
+    seg = end_m - start_m
+    t_enter, t_exit = _slab_interval(start_m, seg, lo, hi)
+    t_enter, t_exit = max(t_enter, 0.0), min(t_exit, 1.0)
+    if t_exit < t_enter:
+        return
+    shape = flags.shape
+    idx = np.empty(3, dtype=np.int64)
+    step = np.zeros(3, dtype=np.int64)
+    t_max = np.full(3, np.inf)
+    t_delta = np.full(3, np.inf)
+    for a in range(3):
+        x = start_m[a] + t_enter * seg[a]
+        idx[a] = min(max(int(np.floor((x - lo[a]) / voxel_size_m)), 0), shape[a] - 1)
+        if seg[a] > 0.0:
+            step[a] = 1
+            t_max[a] = (lo[a] + (idx[a] + 1) * voxel_size_m - start_m[a]) / seg[a]
+            t_delta[a] = voxel_size_m / seg[a]
+        elif seg[a] < 0.0:
+            step[a] = -1
+            t_max[a] = (lo[a] + idx[a] * voxel_size_m - start_m[a]) / seg[a]
+            t_delta[a] = -voxel_size_m / seg[a]
+    for _ in range(shape[0] + shape[1] + shape[2] + 3):
+        flags[idx[0], idx[1], idx[2]] = 1
+        a = 0
+        if t_max[1] < t_max[a]:
+            a = 1
+        if t_max[2] < t_max[a]:
+            a = 2
+        if t_max[a] > t_exit:
+            return
+        idx[a] += step[a]
+        if idx[a] < 0 or idx[a] >= shape[a]:
+            return
+        t_max[a] += t_delta[a]
+
+
+@numba.njit(cache=True, parallel=True, fastmath=_FASTMATH)
+def _mark_scan(
+    flags: np.ndarray, lo: np.ndarray, hi: np.ndarray, voxel_size_m: float,
+    camera_m: np.ndarray, endpoints_m: np.ndarray, hit: np.ndarray,
+) -> None:
+    """Flag one scan: 1 = traversed (free), 2 = a hit endpoint (occupied wins)."""
+    for n in numba.prange(len(endpoints_m)):
+        _mark_traversed(flags, lo, hi, voxel_size_m, camera_m, endpoints_m[n])
+    # Second pass after all traversals: a surface voxel crossed by a grazing ray of the
+    # same scan stays occupied (OctoMap's rule) instead of being eroded.
+    nx, ny, nz = flags.shape
+    for n in range(len(endpoints_m)):
+        if not hit[n]:
+            continue
+        ix = int(np.floor((endpoints_m[n, 0] - lo[0]) / voxel_size_m))
+        iy = int(np.floor((endpoints_m[n, 1] - lo[1]) / voxel_size_m))
+        iz = int(np.floor((endpoints_m[n, 2] - lo[2]) / voxel_size_m))
+        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+            flags[ix, iy, iz] = 2
+
+
+@numba.njit(cache=True, parallel=True)
+def _apply_flags(
+    log_odds: np.ndarray, flags: np.ndarray, free_update: float, hit_update: float,
+    clamp_lo: float, clamp_hi: float,
+) -> None:
+    """Add one update per flagged voxel and clamp, in place."""
+    flat_l, flat_f = log_odds.reshape(-1), flags.reshape(-1)
+    for i in numba.prange(flat_l.size):
+        f = flat_f[i]
+        if f == 0:
+            continue
+        value = flat_l[i] + (hit_update if f == 2 else free_update)
+        flat_l[i] = min(max(value, clamp_lo), clamp_hi)
+
+
+def integrate_scan(
+    log_odds: np.ndarray,
+    grid_origin_m: np.ndarray,
+    voxel_size_m: float,
+    camera_m: np.ndarray,
+    endpoints_m: np.ndarray,
+    hit: np.ndarray,
+    free_update: float,
+    hit_update: float,
+    clamp: tuple[float, float],
+) -> None:
+    """Update ``log_odds`` in place with one scan (each voxel at most once).
+
+    Parameters
+    ----------
+    log_odds : (nx, ny, nz) float32, C-contiguous
+        The map; modified in place (it is large, and the map is the planner's state).
+    grid_origin_m : (3,) float
+        World position of the grid's low corner.
+    voxel_size_m : float
+        Edge length of a voxel.
+    camera_m : (3,) float
+        Camera centre the rays start from.
+    endpoints_m : (n, 3) float
+        Ray ends in world coordinates.
+    hit : (n,) bool
+        Whether each endpoint is a measured surface (else the ray is free throughout).
+    free_update, hit_update : float
+        Log-odds added to traversed voxels and to hit voxels.
+    clamp : (float, float)
+        Log-odds bounds after the update.
+    """
+    lo = np.asarray(grid_origin_m, dtype=np.float64)
+    hi = lo + np.array(log_odds.shape) * voxel_size_m
+    flags = np.zeros(log_odds.shape, dtype=np.uint8)
+    _mark_scan(flags, lo, hi, float(voxel_size_m), np.asarray(camera_m, dtype=np.float64),
+               np.ascontiguousarray(endpoints_m, dtype=np.float64),
+               np.ascontiguousarray(hit, dtype=np.bool_))
+    _apply_flags(log_odds, flags, float(free_update), float(hit_update), float(clamp[0]),
+                 float(clamp[1]))
