@@ -106,3 +106,18 @@ def test_dataset_replay_equals_the_simulator(tmp_path, toy, toy_gt, small_s1):
             state = cycle.step(v)
         runs.append((state.ig, state.recon_ratio, len(state.accumulated)))
     assert runs[0] == runs[1]
+
+
+def test_depth_image_rays_match_camera_rays(toy, small_s1):
+    import open3d as o3d
+
+    from sslnbv.geometry.camera import camera_rays
+
+    scene = RaycastScene(toy.vertices, toy.triangles)
+    pose = small_s1.candidates()[4]
+    depth = scene.depth_image(small_s1.camera, pose)
+    origin, dirs = camera_rays(small_s1.camera, pose)
+    rays = np.c_[np.broadcast_to(origin, dirs.shape), dirs].astype(np.float32)
+    ours = scene.scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    assert np.isfinite(depth).sum() > 50
+    np.testing.assert_allclose(depth.ravel(), ours, rtol=1e-5)

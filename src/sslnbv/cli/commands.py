@@ -177,3 +177,39 @@ def plot(
 
     plot_recon_curves(load_summaries(dirs), out)
     console.print(f"figure written to {out}")
+
+
+@command
+def train(
+    method: str = typer.Option("sslnbv", help="sslnbv (online, weakly supervised) or pcnbv "
+                                             "(offline, strongly supervised)."),
+    scenario: str = typer.Option("s1", help=SCENARIO_HELP),
+    fold: int = typer.Option(1, help="Cross-validation fold: its test plants are never seen."),
+    iterations: int | None = typer.Option(None, help="T, training iterations (sslnbv) or "
+                                          "optimisation steps (pcnbv); default: the paper's."),
+    preset: str = typer.Option("paper", help="paper, fast (CPU) or tiny (tests)."),
+    init: Path | None = typer.Option(None, help="Start from this checkpoint (fine-tuning)."),
+    resume: bool = typer.Option(False, help="Continue the run in --out where it stopped."),
+    out: Path = typer.Option(..., help="Run directory: checkpoint.pt and metrics.csv."),
+    seed: int = typer.Option(0, help="Seed of the run."),
+    plants_: str | None = typer.Option(None, "--plants", help="Training plants instead of "
+                                       "the fold's (ids or mesh files)."),
+    dataset: Path | None = typer.Option(None, help="Train on a pre-collected dataset."),
+    samples: int | None = typer.Option(None, help="pcnbv: F, offline training samples."),
+    units: str | None = typer.Option(None, help="m or mm, where a mesh file does not say."),
+    views_file: Path | None = typer.Option(None, help=VIEWS_FILE_HELP),
+    json_out: bool = typer.Option(False, "--json", help="Print a JSON summary at the end."),
+) -> None:
+    """Train SSL-NBV online or PC-NBV offline on a fold's training plants."""
+    from sslnbv.learning.train import train_method
+
+    result = train_method(
+        method=method, scenario=_scenario(scenario, views_file), fold=fold,
+        iterations=iterations, preset=preset, init=init, resume=resume, out_dir=out,
+        seed=seed, plants=tuple(_csv(plants_)) or None, dataset=dataset, samples=samples,
+        units=units)
+    if json_out:
+        emit_json(result)
+    else:
+        console.print(f"{method}: {result['iterations']} iterations, "
+                      f"{result['annotations']} annotations, checkpoint {result['checkpoint']}")

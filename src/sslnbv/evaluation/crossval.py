@@ -18,17 +18,7 @@ def fold_sets(scenario: Scenario, folds: list[int] | None,
     if plants:
         return {1: plants}
     chosen = folds or list(range(1, len(scenario.folds) + 1))
-    bad = [k for k in chosen if not 1 <= k <= len(scenario.folds)]
-    if bad:
-        raise ValueError(f"fold {bad[0]} does not exist: {scenario.name} has folds "
-                         f"1..{len(scenario.folds)}")
-    return {k: scenario.folds[k - 1] for k in chosen}
-
-
-def training_plants(scenario: Scenario, fold: int) -> tuple[str, ...]:
-    """The plants a fold trains on: every scenario plant not in its test set."""
-    test = set(fold_sets(scenario, [fold], None)[fold])
-    return tuple(p for p in scenario.plants if p not in test)
+    return {k: scenario.test_plants(k) for k in chosen}
 
 
 def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,

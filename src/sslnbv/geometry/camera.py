@@ -41,6 +41,13 @@ class CameraIntrinsics:
         return 0.5 * self.width_px / np.tan(np.radians(self.hfov_deg) / 2.0)
 
     @property
+    def matrix(self) -> np.ndarray:
+        """(3, 3) intrinsic matrix K (principal point at the image centre)."""
+        f = self.focal_px
+        return np.array([[f, 0.0, self.width_px / 2], [0.0, f, self.height_px / 2],
+                         [0.0, 0.0, 1.0]])
+
+    @property
     def vfov_deg(self) -> float:
         return float(2.0 * np.degrees(np.arctan(0.5 * self.height_px / self.focal_px)))
 

@@ -92,6 +92,19 @@ class Scenario:
         base = np.asarray(self.plant_base_m)
         return base - np.array([reach, reach, 0.02]), base + np.array([reach, reach, 0.7])
 
+    def test_plants(self, fold: int) -> tuple[str, ...]:
+        """Test set of a cross-validation fold (1-based, as in the paper)."""
+        if not 1 <= fold <= len(self.folds):
+            raise ValueError(f"fold {fold} does not exist: {self.name} has folds "
+                             f"1..{len(self.folds)}")
+        return self.folds[fold - 1]
+
+    def training_plants(self, fold: int) -> tuple[str, ...]:
+        """Every plant of the scenario not in the fold's test set: the test plants are
+        never seen in training (section 2.2.1)."""
+        test = set(self.test_plants(fold))
+        return tuple(p for p in self.plants if p not in test)
+
     def candidates(self) -> tuple[Pose, ...]:
         """The candidate set C, in the index convention of this module."""
         if self.custom_views:
