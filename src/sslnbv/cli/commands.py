@@ -213,3 +213,50 @@ def train(
     else:
         console.print(f"{method}: {result['iterations']} iterations, "
                       f"{result['annotations']} annotations, checkpoint {result['checkpoint']}")
+
+
+@command
+def experiment(
+    name: str = typer.Argument(..., help="s1, s2 or rw."),
+    budget: str = typer.Option("fast", help="tiny (minutes), fast (hours on a CPU) or paper."),
+    out: Path = typer.Option(..., help="Experiment directory; ends in report.md."),
+    seed: int = typer.Option(0, help="Seed of training and of the evaluation episodes."),
+    workers: int = typer.Option(0, help="Evaluation worker processes (0: all cores)."),
+    init: Path | None = typer.Option(None, help="s2/rw: the S1 checkpoint to fine-tune "
+                                    "(default: train S1 first at this budget)."),
+) -> None:
+    """Run a whole experiment of the paper: training, every planner, report.md."""
+    from sslnbv.evaluation.experiment import run_experiment
+
+    report = run_experiment(name, out, budget, seed, workers or None, init)
+    console.print(f"report written to {report}")
+
+
+@command
+def demo(
+    out: Path = typer.Option(Path("demo-out"), help="Where the report goes."),
+    seed: int = typer.Option(0, help="Seed of the run."),
+) -> None:
+    """A short online SSL-NBV run on simulated tomatoes, evaluated against baselines."""
+    from sslnbv.evaluation.experiment import run_experiment
+
+    report = run_experiment("s1", out, "demo", seed)
+    console.print(report.read_text())
+    console.print(f"report written to {report}")
+
+
+@command
+def bench(
+    json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    quick: bool = typer.Option(False, help="A fast smoke run (smaller camera, fewer trials)."),
+) -> None:
+    """The speed table: IG prediction per planner, capture, novelty, an iteration, a
+    training step, against this machine's GEMM rate (Table 1)."""
+    from sslnbv.evaluation.bench import render_bench, run_bench
+
+    result = run_bench(quick=quick)
+    if json_out:
+        emit_json(result)
+        return
+    for part in render_bench(result):
+        console.print(part)

@@ -89,6 +89,8 @@ def run_episode(factory: CycleFactory, episode: Episode, planner: Planner) -> Cy
 
 
 # -- parallel execution: one factory and planner per worker process ----------------------
+MIN_EPISODES_PER_POOL = 8
+"""Fewer episodes run in this process: starting workers (imports, plants) costs ~10 s."""
 _WORKER: tuple[CycleFactory, Planner] | None = None
 
 
@@ -117,8 +119,8 @@ def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episod
     """
     kwargs = planner_kwargs or {}
     workers = min(workers or os.cpu_count() or 1, len(episodes)) or 1
-    if workers == 1:
-        planner = make_planner(planner_name, **kwargs)
+    planner = make_planner(planner_name, **kwargs)  # here: bad names and paths fail clearly
+    if workers == 1 or len(episodes) < MIN_EPISODES_PER_POOL:
         return [_tick(run_episode(factory, e, planner), on_done) for e in episodes]
     ctx = get_context("spawn")  # fork is unsafe with torch / Open3D threads
     with ProcessPoolExecutor(workers, ctx, _init_worker, (factory, planner_name, kwargs)) as ex:

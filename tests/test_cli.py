@@ -1,0 +1,115 @@
+"""A CPU smoke run of every CLI command on tiny plants, checking what a user reads."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import sslnbv.cli.commands  # noqa: F401 - registers the commands
+from sslnbv.cli import app
+from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.world.mesh import toy_plant
+from sslnbv.world.scenarios import get_scenario
+
+runner = CliRunner()
+
+
+def invoke(*args: str) -> tuple[int, str]:
+    result = runner.invoke(app, [str(a) for a in args])
+    return result.exit_code, result.output
+
+
+def json_of(output: str) -> dict:
+    return json.loads(next(line for line in output.splitlines() if line.startswith("{")))
+
+
+@pytest.fixture(scope="module")
+def toy_objs(tmp_path_factory):
+    """Two different toy plants as OBJ files: external meshes stand in for plant ids."""
+    import trimesh
+
+    d = tmp_path_factory.mktemp("plants")
+    paths = []
+    for seed in (1, 2):
+        p = toy_plant(n_leaves=10, height_m=0.4, seed=seed)
+        path = d / f"toy{seed}.obj"
+        trimesh.Trimesh(p.vertices, p.triangles, process=False).export(path)
+        paths.append(str(path))
+    return paths
+
+
+def test_plants_lists_thirteen():
+    code, out = invoke("plants", "--json")
+    assert code == 0
+    ids = [p["id"] for p in json_of(out)["plants"]]
+    assert ids == [f"T{i}" for i in range(1, 11)] + ["P1", "P2", "P3"]
+
+
+def test_scan_gives_ig_and_rising_ratio(tmp_path):
+    code, out = invoke("scan", "--plant", "toy", "--views", "0,11,22", "--pose", "0.02,0,40",
+                       "--json", "--out", tmp_path / "fused.ply")
+    assert code == 0, out
+    result = json_of(out)
+    assert len(result["ig"]) == 3 and all(0 < g <= 1 for g in result["ig"])
+    assert np.all(np.diff(result["recon_ratio"]) > 0)
+    assert (tmp_path / "fused.ply").stat().st_size > 100
+
+
+@pytest.mark.parametrize("args, message", [
+    (("scan", "--plant", "T99", "--views", "0"), "unknown plant"),
+    (("scan", "--plant", "toy", "--views", "0", "--pose", "1,2"), "--pose"),
+    (("scan", "--plant", "/nonexistent/plant.obj", "--views", "0"), "plant.obj"),
+    (("evaluate", "--planner", "nope", "--out", "/tmp/x"), "unknown planner"),
+    (("evaluate", "--planner", "sslnbv", "--plants", "toy", "--reps", "1", "--out", "/tmp/x",
+      "--checkpoint", "/nonexistent.pt"), "checkpoint"),
+])
+def test_bad_input_gives_one_clear_error(args, message):
+    code, out = invoke(*args)
+    assert code == 2
+    assert message in out and "Traceback" not in out
+
+
+def test_collect_then_evaluate_on_the_dataset(tmp_path):
+    data = tmp_path / "data"
+    code, out = invoke("collect", "--plants", "toy", "--poses", "1", "--out", data)
+    assert code == 0, out
+    assert (data / "views.json").is_file() and len(list(data.glob("toy/*/view_*.ply"))) == 33
+    res = tmp_path / "res"
+    code, out = invoke("evaluate", "--planner", "random", "--plants", "toy", "--reps", "2",
+                       "--dataset", data, "--out", res, "--json")
+    assert code == 0, out
+    summary = json_of(out)
+    assert summary["repetitions"] == 2 and len(summary["recon_ratio_mean"]) == 10
+    for name in ("summary.json", "runs.csv", "recon_ratio.png"):
+        assert (res / name).is_file()
+    code, _ = invoke("plot", res, res, "--out", tmp_path / "both.png")
+    assert code == 0 and (tmp_path / "both.png").is_file()
+
+
+def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs):
+    run = tmp_path / "run"
+    code, out = invoke("train", "--method", "sslnbv", "--preset", "tiny", "--plants",
+                       ",".join(toy_objs), "--out", run, "--json")
+    assert code == 0, out
+    assert json_of(out)["annotations"] == 24
+    assert (run / "checkpoint.pt").is_file() and (run / "metrics.csv").is_file()
+    code, out = invoke("evaluate", "--planner", "sslnbv", "--checkpoint", run / "checkpoint.pt",
+                       "--plants", toy_objs[0], "--reps", "2", "--out", tmp_path / "e", "--json")
+    assert code == 0, out
+    assert json_of(out)["planner"] == "sslnbv"
+
+
+def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
+    from sslnbv.evaluation.experiment import run_experiment
+
+    world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
+                    plants=tuple(toy_objs), folds=((toy_objs[0],),))
+    report = run_experiment("s1", tmp_path, "tiny", scenario=world)
+    text = report.read_text()
+    for planner in ("random", "predefined", "oracle", "sslnbv", "pcnbv"):
+        assert f"| {planner} |" in text
+    assert (tmp_path / "recon_ratio.png").is_file()
