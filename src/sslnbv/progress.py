@@ -1,4 +1,4 @@
-"""Rich progress bars on stderr (so `--json` output on stdout stays clean); any layer may use them."""
+"""Rich progress bars on stderr (keeps `--json` on stdout clean); any layer may use them."""
 
 from __future__ import annotations
 
