@@ -1,0 +1,229 @@
+"""Hyperparameters of the learned planners: one dataclass each, paper values as defaults.
+
+Presets and scenarios are *named overrides* applied on top of the paper defaults, never
+copies of them::
+
+    cfg = ssl_config("fast", scenario="S2", iterations=500)
+
+Nested dataclass fields (``SSLConfig.network``) take a nested ``dict`` of overrides.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+C = TypeVar("C")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """The PC-NBV network (Zeng et al. 2020) as used by SSL-NBV, paper section 2.1.2.
+
+    Widths not stated in the SSL-NBV paper come from the PC-NBV / PU-GAN design (see
+    ``shared/reference/anchors.md``, "PC-NBV network").
+    """
+
+    n_points: int = 512
+    """Points sampled from the accumulated cloud P^a_t per forward pass (section 2.2.3)."""
+    knn: int = 16
+    """k nearest neighbours (feature space, self excluded) of each dense EdgeConv block."""
+    growth: int = 12
+    """Growth rate: channels added by each layer of a dense EdgeConv block."""
+    dense_layers: int = 3
+    """Layers per dense EdgeConv block."""
+    n_blocks: int = 4
+    """Dense EdgeConv blocks; per-point channels 84 -> 144 -> 204 -> 264 with the defaults."""
+    prep_channels: int = 24
+    """Width of the first 1x1 conv and of the 1x1 "prep" conv before blocks 2..n (2*growth)."""
+    mlp1: tuple[int, ...] = (1024, 1024)
+    """MLP1: per-point 1x1 conv widths after self-attention, then max-pool to G1."""
+    mlp2: tuple[int, ...] = (1024, 512, 256)
+    """MLP2: fully connected hidden widths; a last layer of width M is appended."""
+    batchnorm: bool = True
+    """BatchNorm before each hidden ReLU, as in the public PyTorch port of PC-NBV."""
+
+
+@dataclass(frozen=True)
+class SSLConfig:
+    """Online self-supervised training of SSL-NBV, paper sections 2.1.1, 2.1.4 and 2.2.3.
+
+    Defaults are experiment S1. Not in the paper, taken from the authors' later code:
+    ``lr``, ``weight_decay`` and the optional StepLR (``lr_step_updates``, ``lr_gamma``).
+
+    Reading of Eq. 1: step 2 says epsilon is "decayed by a decay rate rho every
+    iteration", and an iteration is one pass of the seven steps (one robot motion), so
+    ``t`` is the global iteration counter, t = 1 at the first iteration of training. With
+    rho = 0.95 epsilon reaches eps_min = 0.2 after 32 iterations, i.e. about when the
+    buffer first holds more than N samples. ``epsilon_decay_unit = "cycle"`` is the
+    alternative reading (t counts reconstruction cycles), offered as an option.
+
+    Reading of a cycle: ``views_per_cycle`` (n) counts every view of a cycle including
+    the random start view, which is captured by ``cycle.reset`` and is not an iteration
+    (there is no prediction to supervise before the first capture). A cycle therefore
+    has n - 1 iterations, and each iteration is one robot motion used for training, so
+    one annotation of A_ssl (section 2.3.2).
+    """
+
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    """The DL-NBV network."""
+    iterations: int = 50_000
+    """T: training iterations (robot motions), section 2.2.3 / 4.3.3."""
+    views_per_cycle: int = 10
+    """n: views per reconstruction cycle, start view included (section 2.2)."""
+    buffer_size: int = 1000
+    """l: capacity of the circular replay buffer D (section 2.2.3)."""
+    batch_size: int = 32
+    """N: batch size; training starts once len(D) > N (step 7)."""
+    eps_ini: float = 1.0
+    """epsilon_ini of Eq. 1."""
+    eps_min: float = 0.2
+    """epsilon_min of Eq. 1."""
+    rho: float = 0.95
+    """Decay rate rho of Eq. 1."""
+    epsilon_decay_unit: str = "iteration"
+    """What t of Eq. 1 counts: "iteration" (paper, step 2) or "cycle" (option)."""
+    lr: float = 1e-3
+    """Adam learning rate (authors' later code; the paper does not state it)."""
+    weight_decay: float = 1e-6
+    """Adam weight decay (authors' later code)."""
+    lr_step_updates: int = 0
+    """StepLR period in optimiser updates; 0 = constant lr. Authors' later code: 200."""
+    lr_gamma: float = 0.95
+    """StepLR factor (authors' later code), used only when lr_step_updates > 0."""
+    eval_every: int = 1000
+    """K: score the planner on the validation cycles every K iterations; 0 = never."""
+    eval_cycles: int = 10
+    """Validation cycles (fixed seed, training-distribution plants) per evaluation."""
+    checkpoint_every: int = 1000
+    """Iterations between checkpoints (one is always written at the end)."""
+
+
+@dataclass(frozen=True)
+class OfflineConfig:
+    """Offline strongly supervised PC-NBV training, paper sections 2.1.4 and 2.2.4.
+
+    Every sample carries the true Eq. 2 IG of all M candidates (A_off = F x M, section
+    2.3.2). Batch size and network are SSL-NBV's; 200 epochs of F / N = 250 batches is
+    50,000 updates, matching SSL-NBV's T as section 2.2.4 asks ("similar ... training
+    iterations and epochs"). Samples are states of cycles driven by random views.
+    """
+
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    """The DL-NBV network (same as SSL-NBV)."""
+    n_samples: int = 8000
+    """F: training samples, each labelled for all M views (S1: 8000, RW: 1920)."""
+    views_per_cycle: int = 10
+    """n: views per collection cycle, start view included; n - 1 samples per cycle."""
+    epochs: int = 200
+    """Passes over the F samples."""
+    batch_size: int = 32
+    """N: batch size (same as SSL-NBV)."""
+    lr: float = 1e-3
+    """Adam learning rate (PyTorch port of PC-NBV)."""
+    weight_decay: float = 1e-6
+    """Adam weight decay (PyTorch port of PC-NBV)."""
+    lr_step_epochs: int = 0
+    """StepLR period in epochs; 0 = constant lr. PyTorch port of PC-NBV: 20."""
+    lr_gamma: float = 0.7
+    """StepLR factor (PyTorch port of PC-NBV), used only when lr_step_epochs > 0."""
+    eval_every: int = 10
+    """Score the planner on the validation cycles every this many epochs; 0 = never."""
+    eval_cycles: int = 10
+    """Validation cycles (fixed seed, training-distribution plants) per evaluation."""
+    checkpoint_every: int = 500
+    """During collection, checkpoint at the first cycle end after every this many samples
+    (then after every epoch)."""
+
+
+_FAST_NET = {"n_points": 256, "knn": 8, "growth": 8, "prep_channels": 16, "mlp1": (256, 256),
+             "mlp2": (256, 128, 64)}
+_TINY_NET = {"n_points": 32, "knn": 4, "growth": 4, "dense_layers": 2, "n_blocks": 2,
+             "prep_channels": 8, "mlp1": (32, 32), "mlp2": (32, 16)}
+
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "ssl": {
+        "paper": {},
+        "fast": {"network": _FAST_NET, "iterations": 5000, "eval_every": 500,
+                 "checkpoint_every": 500},
+        "tiny": {"network": _TINY_NET, "iterations": 24, "views_per_cycle": 4,
+                 "buffer_size": 16, "batch_size": 4, "eval_every": 0, "eval_cycles": 2,
+                 "checkpoint_every": 6},
+    },
+    "offline": {
+        "paper": {},
+        "fast": {"network": _FAST_NET, "n_samples": 800, "epochs": 20, "eval_every": 5},
+        "tiny": {"network": _TINY_NET, "n_samples": 12, "views_per_cycle": 4, "epochs": 2,
+                 "batch_size": 4, "eval_every": 0, "eval_cycles": 2, "checkpoint_every": 6},
+    },
+}
+"""Named overrides per config kind: ``paper`` (the defaults), ``fast`` (CPU runs) and
+``tiny`` (tests; trains in seconds)."""
+
+SCENARIOS: dict[str, dict[str, dict[str, Any]]] = {
+    "ssl": {
+        "S1": {},
+        "S2": {"eps_ini": 0.2, "iterations": 12_400},
+        "RW": {"eps_ini": 1.0, "iterations": 25_000, "views_per_cycle": 15},
+    },
+    "offline": {
+        "S1": {},
+        "S2": {},
+        "RW": {"n_samples": 1920, "views_per_cycle": 15},
+    },
+}
+"""Named overrides per experiment (section 2.2.3), applied after the preset."""
+
+
+def apply_overrides(cfg: C, overrides: dict[str, Any]) -> C:
+    """A copy of dataclass ``cfg`` with ``overrides``; a dict value recurses into a field.
+
+    Raises
+    ------
+    ValueError
+        If a key is not a field of ``cfg``.
+    """
+    names = {f.name for f in dataclasses.fields(cfg)}  # type: ignore[arg-type]
+    unknown = set(overrides) - names
+    if unknown:
+        raise ValueError(f"{type(cfg).__name__} has no field(s) {sorted(unknown)}; "
+                         f"valid: {sorted(names)}")
+    changes = {}
+    for key, value in overrides.items():
+        current = getattr(cfg, key)
+        if isinstance(value, dict) and dataclasses.is_dataclass(current):
+            value = apply_overrides(current, value)
+        elif isinstance(value, list):
+            value = tuple(value)
+        changes[key] = value
+    return dataclasses.replace(cfg, **changes)  # type: ignore[type-var]
+
+
+def _make(kind: str, base: C, preset: str, scenario: str | None, extra: dict[str, Any]) -> C:
+    if preset not in PRESETS[kind]:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS[kind])}")
+    cfg = apply_overrides(base, PRESETS[kind][preset])
+    if scenario is not None:
+        if scenario not in SCENARIOS[kind]:
+            raise ValueError(f"unknown scenario {scenario!r}; "
+                             f"choose one of {sorted(SCENARIOS[kind])}")
+        cfg = apply_overrides(cfg, SCENARIOS[kind][scenario])
+    return apply_overrides(cfg, extra)
+
+
+def ssl_config(preset: str = "paper", scenario: str | None = None, **overrides: Any) -> SSLConfig:
+    """The SSL-NBV config: paper defaults, then ``preset``, ``scenario``, ``overrides``."""
+    return _make("ssl", SSLConfig(), preset, scenario, overrides)
+
+
+def offline_config(
+    preset: str = "paper", scenario: str | None = None, **overrides: Any
+) -> OfflineConfig:
+    """The PC-NBV offline config: paper defaults, then ``preset``, ``scenario``, overrides."""
+    return _make("offline", OfflineConfig(), preset, scenario, overrides)
+
+
+def config_from_dict(cls: type[C], data: dict[str, Any]) -> C:
+    """Rebuild a config saved with ``dataclasses.asdict`` (tuples restored, nested ok)."""
+    return apply_overrides(cls(), data)

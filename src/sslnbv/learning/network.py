@@ -1,0 +1,275 @@
+"""The PC-NBV network (Zeng et al. 2020) that SSL-NBV uses to predict IG, section 2.1.2.
+
+Layout (defaults of :class:`NetworkConfig`, M candidates)::
+
+    points (B, N, 3) --1x1 conv--> 24 --dense EdgeConv--> 84 --prep 24, dense--> 144
+        --> 204 --> 264 = F0          (each block: output = dense(prep(x)) ++ x)
+    G0 = max_N F0 (264);  F1 = F0 ++ tile(G0) ++ tile(V)   (264 + 264 + M)
+    F2 = SAGAN self-attention(F1), gamma initialised 0
+    G1 = max_N MLP1(F2)              (1024, 1024)
+    G_hat = MLP2(G1)                 (1024, 512, 256, M)
+
+As in PU-GAN's feature extractor (which PC-NBV uses), the first 1x1 conv has no
+activation and acts as block 1's prep conv, neighbours are found in the feature space of
+each block's input with the point itself excluded, and the last layer of every dense block
+is linear. BatchNorm + ReLU follow every other hidden conv / linear layer (the public
+PyTorch port); the attention convs have ReLU but no BatchNorm, the last MLP1 layer and
+the output layer are linear, as in the original TensorFlow code.
+
+Features are kept channels-last, ``(B, N, C)``, so every 1x1 conv is one ``nn.Linear``
+matmul over all points.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TypeVar, cast
+
+import numpy as np
+import torch
+from torch import nn
+
+from sslnbv.learning.config import NetworkConfig
+
+M = TypeVar("M", bound=nn.Module)
+
+
+def pick_device() -> torch.device:
+    """CUDA if available, else CPU."""
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def sample_points(cloud: np.ndarray, n_points: int, rng: np.random.Generator) -> np.ndarray:
+    """Resize a cloud to exactly ``n_points`` by random choice (section 2.2.3).
+
+    Parameters
+    ----------
+    cloud : (n, 3) float
+        Accumulated point cloud P^a_t.
+    n_points : int
+        Points to return.
+    rng : numpy Generator
+        Source of the random choice.
+
+    Returns
+    -------
+    (n_points, 3) float32
+        Points drawn without replacement when n >= n_points, with replacement otherwise.
+        An empty cloud (P^a = {} at the start of learning, section 2.1.1) gives zeros.
+    """
+    cloud = np.asarray(cloud).reshape(-1, 3)
+    n = len(cloud)
+    if n == 0:
+        return np.zeros((n_points, 3), dtype=np.float32)
+    idx = rng.choice(n, size=n_points, replace=n < n_points)
+    return cloud[idx].astype(np.float32)
+
+
+class _LinearBlock(nn.Module):
+    """Linear (a 1x1 conv on channels-last features), optional BatchNorm, optional ReLU."""
+
+    def __init__(self, c_in: int, c_out: int, bn: bool, relu: bool) -> None:
+        super().__init__()
+        self.linear = nn.Linear(c_in, c_out)
+        self.bn = nn.BatchNorm1d(c_out) if bn else None
+        self.relu = relu
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x : (..., c_in) -> (..., c_out); BatchNorm statistics over all leading dims."""
+        return self.post(self.linear(x))
+
+    def post(self, y: torch.Tensor) -> torch.Tensor:
+        """BatchNorm and ReLU of a pre-activation y : (..., c_out)."""
+        if self.bn is not None:
+            y = self.bn(y.reshape(-1, y.shape[-1])).reshape(y.shape)
+        return torch.relu(y) if self.relu else y
+
+
+def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
+    """Indices of the k nearest neighbours of every point, the point itself excluded.
+
+    x : (B, N, C) -> (B, N, k) long. Distances by ``torch.cdist``, choice by ``topk``; no
+    gradient flows through the choice, so no graph is kept for it.
+    """
+    with torch.no_grad():
+        return torch.cdist(x, x).topk(k + 1, dim=-1, largest=False).indices[..., 1:]
+
+
+def gather_neighbours(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """x : (B, N, C), idx : (B, N, k) -> (B, N, k, C) neighbour features."""
+    b, n, c = x.shape
+    offset = torch.arange(b, device=x.device).view(b, 1, 1) * n
+    return x.reshape(b * n, c)[(idx + offset).reshape(-1)].reshape(b, n, idx.shape[-1], c)
+
+
+class DenseEdgeConv(nn.Module):
+    """PU-GAN dense EdgeConv: ``layers`` convs on edge features, densely concatenated.
+
+    Input (B, N, C) -> output (B, N, C + layers * growth), max over the k neighbours.
+    Layer 0 sees the edge feature [x_i, x_j - x_i]; layer l sees [z_{l-1}, ..., z_0, x_i]
+    (newest first); the output is max_k [z_{L-1}, ..., z_0] ++ x_i.
+    """
+
+    def __init__(self, c_in: int, growth: int, layers: int, k: int, bn: bool) -> None:
+        super().__init__()
+        self.k, self.c_in, self.growth = k, c_in, growth
+        widths = [2 * c_in] + [c_in + i * growth for i in range(1, layers)]
+        self.convs = nn.ModuleList(
+            _LinearBlock(w, growth, bn=bn and i < layers - 1, relu=i < layers - 1)
+            for i, w in enumerate(widths)
+        )
+        self.out_channels = c_in + layers * growth
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x : (B, N, C) -> (B, N, C + layers * growth).
+
+        Same function as :meth:`forward_reference`, computed without materialising the
+        (B, N, k, .) concatenations: a linear map of [x_i, x_j - x_i] is split into a
+        per-point term and a gathered per-neighbour term, and the x_i columns of later
+        layers are applied once per point and broadcast over the k neighbours.
+        """
+        c = self.c_in
+        idx = knn_indices(x, self.k)
+        convs = cast(list[_LinearBlock], list(self.convs))
+        w, b = convs[0].linear.weight, convs[0].linear.bias
+        per_point = x @ (w[:, :c] - w[:, c:]).T + b  # (B, N, g)
+        zs = [convs[0].post(gather_neighbours(x @ w[:, c:].T, idx) + per_point.unsqueeze(2))]
+        for conv in convs[1:]:
+            w, b = conv.linear.weight, conv.linear.bias
+            n_new = len(zs) * self.growth
+            centre_term = (x @ w[:, n_new:].T + b).unsqueeze(2)  # (B, N, 1, g)
+            zs.insert(0, conv.post(torch.cat(zs, dim=-1) @ w[:, :n_new].T + centre_term))
+        return torch.cat([*(z.max(dim=2).values for z in zs), x], dim=-1)
+
+    def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
+        """The literal PU-GAN computation on explicit edge features; for tests."""
+        neighbours = gather_neighbours(x, knn_indices(x, self.k))
+        centre = x.unsqueeze(2).expand_as(neighbours)
+        y = torch.cat([centre, neighbours - centre], dim=-1)  # edge features (B, N, k, 2C)
+        y = torch.cat([self.convs[0](y), centre], dim=-1)
+        for conv in self.convs[1:]:
+            y = torch.cat([conv(y), y], dim=-1)
+        return y.max(dim=2).values
+
+
+class FeatureExtractor(nn.Module):
+    """Points (B, N, 3) -> per-point features F0 (B, N, out_channels)."""
+
+    def __init__(self, cfg: NetworkConfig) -> None:
+        super().__init__()
+        bn, p = cfg.batchnorm, cfg.prep_channels
+        self.stem = nn.Linear(3, p)  # no activation (PU-GAN layer0); block 1's prep conv
+        self.preps = nn.ModuleList()
+        self.blocks = nn.ModuleList()
+        channels = p
+        for i in range(cfg.n_blocks):
+            self.preps.append(nn.Identity() if i == 0 else _LinearBlock(channels, p, bn, True))
+            block = DenseEdgeConv(p, cfg.growth, cfg.dense_layers, cfg.knn, bn)
+            self.blocks.append(block)
+            channels += block.out_channels
+        self.out_channels = channels
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """points : (B, N, 3) -> F0 : (B, N, out_channels)."""
+        x = self.stem(points)
+        for prep, block in zip(self.preps, self.blocks, strict=True):
+            x = torch.cat([block(prep(x)), x], dim=-1)
+        return x
+
+
+class SelfAttention(nn.Module):
+    """SAGAN self-attention over points: x + gamma * softmax(g f^T) h, gamma starts at 0."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.f = nn.Linear(channels, channels // 4)
+        self.g = nn.Linear(channels, channels // 4)
+        self.h = nn.Linear(channels, channels)
+        self.gamma = nn.Parameter(torch.zeros(1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x : (B, N, C) -> (B, N, C)."""
+        f, g, h = torch.relu(self.f(x)), torch.relu(self.g(x)), torch.relu(self.h(x))
+        beta = torch.softmax(g @ f.transpose(1, 2), dim=-1)  # (B, N, N)
+        return self.gamma * (beta @ h) + x
+
+
+def _mlp(widths: list[int], bn: bool, last_linear: bool) -> nn.Sequential:
+    n = len(widths) - 1
+    return nn.Sequential(*(
+        _LinearBlock(widths[i], widths[i + 1], bn=bn and not (last_linear and i == n - 1),
+                     relu=not (last_linear and i == n - 1))
+        for i in range(n)
+    ))
+
+
+class PCNBVNet(nn.Module):
+    """Predicts the IG of all M candidate views from (P^a_t, V_t), section 2.1.2.
+
+    Parameters
+    ----------
+    cfg : NetworkConfig
+        Widths and sizes.
+    n_candidates : int
+        M, the number of candidate views.
+    """
+
+    def __init__(self, cfg: NetworkConfig, n_candidates: int) -> None:
+        super().__init__()
+        self.cfg, self.n_candidates = cfg, n_candidates
+        self.features = FeatureExtractor(cfg)
+        c0 = self.features.out_channels
+        c1 = 2 * c0 + n_candidates
+        self.attention = SelfAttention(c1)
+        self.mlp1 = _mlp([c1, *cfg.mlp1], cfg.batchnorm, last_linear=True)
+        self.mlp2 = _mlp([cfg.mlp1[-1], *cfg.mlp2, n_candidates], cfg.batchnorm, True)
+
+    def forward(self, points: torch.Tensor, view_state: torch.Tensor) -> torch.Tensor:
+        """points : (B, N, 3), view_state : (B, M) -> predicted IG G_hat : (B, M)."""
+        f0 = self.features(points)
+        n = f0.shape[1]
+        g0 = f0.max(dim=1, keepdim=True).values.expand(-1, n, -1)
+        v = view_state.unsqueeze(1).expand(-1, n, -1)
+        f2 = self.attention(torch.cat([f0, g0, v], dim=-1))
+        g1 = self.mlp1(f2).max(dim=1).values
+        return self.mlp2(g1)
+
+
+def init_weights(net: M, generator: torch.Generator) -> M:
+    """Re-draw every Linear layer's parameters from ``generator`` (PyTorch's default
+    scheme: Kaiming-uniform weights, uniform(+-1/sqrt(fan_in)) biases), so weight
+    initialisation never touches the global torch RNG. Returns ``net``."""
+    for module in net.modules():
+        if isinstance(module, nn.Linear):
+            nn.init.kaiming_uniform_(module.weight, a=math.sqrt(5), generator=generator)
+            bound = 1.0 / math.sqrt(module.in_features)
+            nn.init.uniform_(module.bias, -bound, bound, generator=generator)
+    return net
+
+
+def build_network(
+    cfg: NetworkConfig, n_candidates: int, device: torch.device, generator: torch.Generator
+) -> PCNBVNet:
+    """A freshly initialised :class:`PCNBVNet` on ``device``."""
+    return init_weights(PCNBVNet(cfg, n_candidates), generator).to(device)
+
+
+def count_parameters(net: nn.Module) -> int:
+    """Trainable parameters."""
+    return sum(p.numel() for p in net.parameters() if p.requires_grad)
+
+
+@torch.inference_mode()
+def predict_ig(net: PCNBVNet, points: np.ndarray, visited: np.ndarray,
+               device: torch.device) -> np.ndarray:
+    """Predicted IG of every candidate for one state, in eval mode.
+
+    points : (N, 3) float (already sampled), visited : (M,) bool -> (M,) float32.
+    """
+    was_training = net.training
+    net.eval()
+    p = torch.as_tensor(points, dtype=torch.float32, device=device).unsqueeze(0)
+    v = torch.as_tensor(visited, dtype=torch.float32, device=device).unsqueeze(0)
+    out = net(p, v)[0].float().cpu().numpy()
+    net.train(was_training)
+    return out

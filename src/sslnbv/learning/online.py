@@ -1,0 +1,355 @@
+"""Online self-supervised training of SSL-NBV: the seven steps of section 2.1.1.
+
+:func:`train_sslnbv` is the whole algorithm in one loop. Training is split into
+reconstruction cycles of n views (section 2.2): every cycle a new random training plant
+and pose, a random start view, then n - 1 iterations, each one robot motion that both
+reconstructs the plant and yields one weakly supervised training sample.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from sslnbv.env import CycleState, ReconstructionCycle
+from sslnbv.learning.buffer import ReplayBatch, ReplayBuffer
+from sslnbv.learning.checkpoint import (
+    CHECKPOINT_NAME,
+    FORMAT_VERSION,
+    config_dict,
+    load_checkpoint,
+    network_from_checkpoint,
+    restore_rng_states,
+    rng_states,
+    save_checkpoint,
+)
+from sslnbv.learning.config import SSLConfig
+from sslnbv.learning.exploration import argmax_unvisited, epsilon_greedy, epsilon_schedule
+from sslnbv.learning.losses import weak_loss, weak_target
+from sslnbv.learning.network import (
+    PCNBVNet,
+    build_network,
+    pick_device,
+    predict_ig,
+    sample_points,
+)
+
+log = logging.getLogger(__name__)
+
+EnvFactory = Callable[[np.random.Generator], ReconstructionCycle]
+"""Makes the cycle of a random training plant and pose from a generator."""
+Progress = Callable[[dict[str, Any]], None]
+"""Called with each metrics row."""
+
+METRIC_COLUMNS = ("iteration", "cycle", "view", "loss", "epsilon", "ig", "annotations",
+                  "recon_ratio", "eval_recon", "wall_time_s")
+RNG_NAMES = ("env", "act", "replay")
+"""The numpy generators of a run: cycles and start views; sampling and exploration;
+replay batches."""
+
+
+def train_sslnbv(
+    cfg: SSLConfig,
+    env_factory: EnvFactory,
+    out_dir: str | Path,
+    rng_seed: int,
+    init_checkpoint: str | Path | None = None,
+    resume: bool = False,
+    progress: Progress | None = None,
+    device: torch.device | None = None,
+) -> Path:
+    """Train SSL-NBV online for ``cfg.iterations`` iterations (section 2.1.1).
+
+    Parameters
+    ----------
+    cfg : SSLConfig
+        Hyperparameters (paper defaults; see :func:`~sslnbv.learning.config.ssl_config`).
+    env_factory : callable
+        ``env_factory(rng) -> ReconstructionCycle`` of a random training plant and pose.
+    out_dir : path
+        Receives ``metrics.csv`` and ``checkpoint.pt``.
+    rng_seed : int
+        Seeds every generator of the run (ignored on resume: the checkpoint's are used).
+    init_checkpoint : path, optional
+        Start from these weights (fine-tuning, experiments S2 and RW); fresh optimiser,
+        buffer and epsilon schedule.
+    resume : bool
+        Continue the run in ``out_dir`` from its checkpoint; the result equals that of an
+        uninterrupted run. ``cfg.iterations`` may be raised to extend a finished run.
+    progress : callable, optional
+        Called with every metrics row.
+    device : torch.device, optional
+        Default :func:`pick_device`.
+
+    Returns
+    -------
+    Path
+        The final checkpoint.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    device = device or pick_device()
+    run = _resume(cfg, env_factory, out_dir, device) if resume else _start(
+        cfg, env_factory, rng_seed, init_checkpoint, device)
+    metrics = MetricsLog(out_dir / "metrics.csv", METRIC_COLUMNS,
+                         keep_until=run.iteration if resume else None)
+    net, buffer, rngs = run.net, run.buffer, run.rngs
+    n_views = min(cfg.views_per_cycle, net.n_candidates)
+    if n_views < 2:
+        raise ValueError(f"a cycle needs at least 2 views (start + 1 planned), got {n_views}")
+    clock = time.perf_counter() - run.wall_time_s
+    while run.iteration < cfg.iterations:
+        if run.state.step >= n_views:  # cycle done: a new random training plant and pose
+            _begin_cycle(run, env_factory)
+        state = run.state
+        t = run.iteration + 1 if cfg.epsilon_decay_unit == "iteration" else run.n_cycles
+        run.epsilon = epsilon_schedule(t, cfg.eps_ini, cfg.eps_min, cfg.rho)
+
+        # (1) Predict G_hat_t for all M views from (P^a_t, V_t). The points sampled here
+        #     are the ones stored in step 5, so the sample is exactly what the net saw.
+        points = sample_points(state.accumulated, net.cfg.n_points, rngs["act"])
+        view_state = state.view_state  # a copy: step() below sets V_{t+1} in place
+        predicted = predict_ig(net, points, view_state, device)
+        # (2) Epsilon-greedy choice of v_{t+1} among the unvisited views (Eq. 1).
+        view = epsilon_greedy(predicted, state.visited, run.epsilon, rngs["act"])
+        # (3) Move the camera to v_{t+1} and capture P^c_{t+1}; (4) measure its IG by
+        #     Eq. 2 against P^a_t from the robot's own data; (6) fuse P^c into P^a_{t+1}
+        #     and set V_{t+1}. The cycle does (3), (4) and (6) in one call.
+        state = run.cycle.step(view)
+        ig = state.ig[-1]
+        run.annotations += 1  # one robot motion = one (weak) annotation of A_ssl
+        # (5) Store b_t = {P^a_t, V_t, G_t}; G_t is zero but at v_{t+1}, and the mask a
+        #     of Eq. 5 marks that single view, so the other M - 1 outputs are not trained.
+        target, mask = weak_target(view, ig, net.n_candidates)
+        buffer.add(points, view_state, target, mask)
+        # (7) Once D holds more than N samples: one Adam step on a random batch B_t
+        #     with the weak loss L^w (Eqs. 4-5).
+        loss = None
+        if len(buffer) > cfg.batch_size:
+            batch = buffer.sample(cfg.batch_size, rngs["replay"], device)
+            loss = optimisation_step(net, run.optimizer, run.scheduler, batch, weak=True)
+
+        run.iteration += 1
+        run.wall_time_s = time.perf_counter() - clock
+        row = {"iteration": run.iteration, "cycle": run.n_cycles, "view": view, "loss": loss,
+               "epsilon": run.epsilon, "ig": ig, "annotations": run.annotations,
+               "recon_ratio": state.recon_ratio[-1] if state.recon_ratio else None,
+               "eval_recon": None, "wall_time_s": run.wall_time_s}
+        if cfg.eval_every and run.iteration % cfg.eval_every == 0:
+            row["eval_recon"] = evaluate_cycles(net, env_factory, cfg.eval_cycles, n_views,
+                                                run.val_seed, device)
+        metrics.write(row)
+        if progress is not None:
+            progress(row)
+        if run.iteration % cfg.checkpoint_every == 0 or run.iteration == cfg.iterations:
+            save_checkpoint(out_dir / CHECKPOINT_NAME, _payload(run, cfg))
+    metrics.close()
+    path = out_dir / CHECKPOINT_NAME
+    if not path.exists():  # resumed a run that was already finished
+        save_checkpoint(path, _payload(run, cfg))
+    return path
+
+
+# -- the pieces the loop uses ---------------------------------------------------------------
+def optimisation_step(net: PCNBVNet, optimizer: torch.optim.Optimizer,
+                      scheduler: torch.optim.lr_scheduler.LRScheduler | None,
+                      batch: ReplayBatch, weak: bool) -> float:
+    """One Adam update on ``batch`` with L^w (Eqs. 4-5) or L^s (Eq. 3); returns the loss."""
+    net.train()
+    pred = net(batch.points, batch.view_state)
+    # L^s is L^w with every a_i = 1; strong batches carry an all-ones mask.
+    loss = weak_loss(pred, batch.target, batch.mask if weak else torch.ones_like(pred))
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    if scheduler is not None:
+        scheduler.step()
+    return float(loss.detach())
+
+
+def make_optimizer(net: PCNBVNet, lr: float, weight_decay: float, step: int, gamma: float
+                   ) -> tuple[torch.optim.Adam, torch.optim.lr_scheduler.StepLR | None]:
+    """Adam and, when ``step`` > 0, StepLR(step, gamma) stepped once per update."""
+    optimizer = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step, gamma) if step > 0 else None
+    return optimizer, scheduler
+
+
+@torch.inference_mode()
+def evaluate_cycles(net: PCNBVNet, env_factory: EnvFactory, n_cycles: int, n_views: int,
+                    seed: int, device: torch.device) -> float:
+    """Mean final reconstruction ratio R of greedy planning on fixed validation cycles.
+
+    The cycles (plants, poses, start views, point samples) depend on ``seed`` only, so
+    every evaluation of a run scores the same set. NaN where the source has no ground
+    truth.
+    """
+    scores = []
+    for cycle_seed in np.random.SeedSequence(seed).generate_state(n_cycles, np.uint64):
+        rng = np.random.default_rng(int(cycle_seed))
+        cycle = env_factory(rng)
+        state = cycle.reset(int(rng.integers(cycle.n_candidates)))
+        while state.step < n_views:
+            points = sample_points(state.accumulated, net.cfg.n_points, rng)
+            state = cycle.step(argmax_unvisited(
+                predict_ig(net, points, state.view_state, device), state.visited))
+        scores.append(state.recon_ratio[-1] if state.recon_ratio else np.nan)
+    return float(np.mean(scores))
+
+
+class MetricsLog:
+    """A CSV file written row by row; on resume keeps only rows up to the checkpoint."""
+
+    def __init__(self, path: Path, columns: tuple[str, ...], keep_until: int | None) -> None:
+        kept: list[dict[str, str]] = []
+        if keep_until is not None and path.exists():
+            with open(path, newline="") as fh:
+                kept = [r for r in csv.DictReader(fh) if int(r["iteration"]) <= keep_until]
+        self._fh = open(path, "w", newline="")
+        self._writer = csv.DictWriter(self._fh, fieldnames=columns)
+        self._writer.writeheader()
+        self._writer.writerows(kept)
+
+    def write(self, row: dict[str, Any]) -> None:
+        self._writer.writerow({k: "" if v is None else v for k, v in row.items()})
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+# -- run state: start, resume, checkpoint ---------------------------------------------------
+@dataclass
+class _Run:
+    """Everything a run needs to continue exactly where it stopped."""
+
+    net: PCNBVNet
+    optimizer: torch.optim.Adam
+    scheduler: torch.optim.lr_scheduler.StepLR | None
+    buffer: ReplayBuffer
+    rngs: dict[str, np.random.Generator]
+    torch_gen: torch.Generator
+    rng_seed: int
+    val_seed: int
+    cycle: ReconstructionCycle
+    state: CycleState
+    cycle_seed: int
+    iteration: int = 0
+    n_cycles: int = 0
+    annotations: int = 0
+    epsilon: float = 1.0
+    wall_time_s: float = 0.0
+
+
+def make_rngs(seed: int) -> tuple[dict[str, np.random.Generator], torch.Generator, int]:
+    """Independent numpy generators (:data:`RNG_NAMES`), a torch generator and a
+    validation seed, all derived from ``seed``."""
+    children = np.random.SeedSequence(seed).spawn(len(RNG_NAMES) + 2)
+    rngs = {name: np.random.default_rng(ss) for name, ss in zip(RNG_NAMES, children,
+                                                                  strict=False)}
+    torch_gen = torch.Generator().manual_seed(int(children[-2].generate_state(1)[0]))
+    return rngs, torch_gen, int(children[-1].generate_state(1)[0])
+
+
+def _begin_cycle(run: _Run, env_factory: EnvFactory) -> None:
+    run.cycle_seed = int(run.rngs["env"].integers(2**63))
+    run.cycle = env_factory(np.random.default_rng(run.cycle_seed))
+    run.state = run.cycle.reset(int(run.rngs["env"].integers(run.cycle.n_candidates)))
+    run.n_cycles += 1
+
+
+def _start(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
+           init_checkpoint: str | Path | None, device: torch.device) -> _Run:
+    rngs, torch_gen, val_seed = make_rngs(rng_seed)
+    cycle_seed = int(rngs["env"].integers(2**63))
+    cycle = env_factory(np.random.default_rng(cycle_seed))
+    m = cycle.n_candidates
+    if init_checkpoint is not None:
+        net = network_from_checkpoint(load_checkpoint(init_checkpoint), device)
+        if net.n_candidates != m:
+            raise ValueError(f"{init_checkpoint} predicts {net.n_candidates} views, the "
+                             f"environment has {m}; fine-tune only on the same view count")
+    else:
+        net = build_network(cfg.network, m, device, torch_gen)
+    optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_updates,
+                                          cfg.lr_gamma)
+    state = cycle.reset(int(rngs["env"].integers(m)))
+    return _Run(net, optimizer, scheduler, ReplayBuffer(cfg.buffer_size, net.cfg.n_points, m),
+                rngs, torch_gen, rng_seed, val_seed, cycle, state, cycle_seed, n_cycles=1,
+                epsilon=cfg.eps_ini)
+
+
+def _resume(cfg: SSLConfig, env_factory: EnvFactory, out_dir: Path,
+            device: torch.device) -> _Run:
+    ckpt = load_checkpoint(out_dir / CHECKPOINT_NAME)
+    if ckpt["method"] != "sslnbv":
+        raise ValueError(f"{out_dir / CHECKPOINT_NAME} is a {ckpt['method']!r} checkpoint; "
+                         f"resume it with its own trainer")
+    warn_config_change(ckpt["train_config"], config_dict(cfg))
+    net = network_from_checkpoint(ckpt, device)
+    optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_updates,
+                                          cfg.lr_gamma)
+    optimizer.load_state_dict(ckpt["optimizer"])
+    if scheduler is not None and ckpt["scheduler"] is not None:
+        scheduler.load_state_dict(ckpt["scheduler"])
+    buffer = ReplayBuffer(cfg.buffer_size, net.cfg.n_points, net.n_candidates)
+    buffer.load_state_dict(ckpt["buffer"])
+    extra = ckpt["extra"]
+    rngs, torch_gen, _ = make_rngs(extra["rng_seed"])
+    restore_rng_states(ckpt["rng"], rngs, torch_gen)
+    cycle, state = replay_cycle(env_factory, extra["cycle_seed"], extra["history"],
+                                extra["cycle_ig"])
+    return _Run(net, optimizer, scheduler, buffer, rngs, torch_gen, extra["rng_seed"],
+                extra["val_seed"], cycle, state, extra["cycle_seed"], ckpt["iteration"],
+                extra["n_cycles"], ckpt["annotations"], ckpt["epsilon"], ckpt["wall_time_s"])
+
+
+RESUME_MAY_CHANGE = ("iterations", "epochs", "eval_every", "eval_cycles", "checkpoint_every")
+"""Config fields that may differ between a run and its resumption without a warning."""
+
+
+def warn_config_change(saved: dict[str, Any], now: dict[str, Any]) -> None:
+    """Log the fields (other than :data:`RESUME_MAY_CHANGE`) a resume changes."""
+    changed = sorted(k for k in set(saved) | set(now)
+                     if k not in RESUME_MAY_CHANGE and saved.get(k) != now.get(k))
+    if changed:
+        log.warning("resuming with a changed config (%s): the network and the optimiser "
+                    "keep the checkpoint's settings, other changes apply from here on",
+                    ", ".join(changed))
+
+
+def replay_cycle(env_factory: EnvFactory, cycle_seed: int, history: list[int],
+                 expected_ig: list[float]) -> tuple[ReconstructionCycle, CycleState]:
+    """Rebuild a cycle in progress: same plant and pose from its seed, same views."""
+    cycle = env_factory(np.random.default_rng(cycle_seed))
+    state = cycle.reset(history[0])
+    for view in history[1:]:
+        state = cycle.step(view)
+    if not np.allclose(state.ig, expected_ig):
+        log.warning("the replayed cycle differs from the checkpoint's (IG %s vs %s): the "
+                    "environment is not deterministic, resume is not exact", state.ig,
+                    expected_ig)
+    return cycle, state
+
+
+def _payload(run: _Run, cfg: SSLConfig) -> dict[str, Any]:
+    return {
+        "format": FORMAT_VERSION, "method": "sslnbv", "n_candidates": run.net.n_candidates,
+        "network_config": config_dict(run.net.cfg), "train_config": config_dict(cfg),
+        "model": run.net.state_dict(), "optimizer": run.optimizer.state_dict(),
+        "scheduler": None if run.scheduler is None else run.scheduler.state_dict(),
+        "buffer": run.buffer.state_dict(), "rng": rng_states(run.rngs, run.torch_gen),
+        "iteration": run.iteration, "epsilon": run.epsilon, "annotations": run.annotations,
+        "wall_time_s": run.wall_time_s,
+        "extra": {"rng_seed": run.rng_seed, "val_seed": run.val_seed,
+                  "n_cycles": run.n_cycles, "cycle_seed": run.cycle_seed,
+                  "history": list(run.state.history), "cycle_ig": list(run.state.ig)},
+    }

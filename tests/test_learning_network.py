@@ -1,0 +1,152 @@
+"""The PC-NBV network: channel progression, size, equivariances, point sampling."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from sslnbv.learning.config import ssl_config
+from sslnbv.learning.network import (
+    build_network,
+    count_parameters,
+    knn_indices,
+    pick_device,
+    predict_ig,
+    sample_points,
+)
+
+CPU = torch.device("cpu")
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Tiny nets run faster on one thread, and the test machine is shared."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def _net(preset: str = "tiny", m: int = 33, seed: int = 0):
+    cfg = ssl_config(preset).network
+    return build_network(cfg, m, CPU, torch.Generator().manual_seed(seed)), cfg
+
+
+def test_paper_channel_progression_and_size():
+    net, cfg = _net("paper")
+    shapes: dict[str, tuple[int, ...]] = {}
+
+    def record(name):
+        def hook(module, args, out):
+            shapes[name] = tuple(out.shape)  # returns None: the output is left alone
+        return hook
+
+    for i, block in enumerate(net.features.blocks):
+        block.register_forward_hook(record(f"dense{i}"))
+    for i, prep in enumerate(net.features.preps):
+        prep.register_forward_pre_hook(
+            lambda module, args, i=i: shapes.__setitem__(f"in{i}", tuple(args[0].shape)))
+    net.features.register_forward_hook(record("F0"))
+    net.attention.register_forward_hook(record("F2"))
+    net.eval()
+    with torch.inference_mode():
+        out = net(torch.randn(2, 512, 3), torch.zeros(2, 33))
+    assert out.shape == (2, 33)
+    # each dense block adds 3 x 12 channels to its 24-channel input: 60 out
+    assert [shapes[f"dense{i}"][-1] for i in range(4)] == [60] * 4
+    progression = [shapes[f"in{i}"][-1] for i in range(4)] + [shapes["F0"][-1]]
+    assert progression == [24, 84, 144, 204, 264] and shapes["F0"] == (2, 512, 264)
+    assert shapes["F2"] == (2, 512, 264 + 264 + 33)
+    assert net.attention.f.out_features == 561 // 4 == 140
+    assert net.attention.h.out_features == 561
+    assert net.attention.gamma.item() == 0.0
+    n = count_parameters(net)
+    print(f"PC-NBV parameters (M=33, paper preset): {n:,}")
+    assert 3.7e6 < n < 3.9e6
+
+
+@pytest.mark.parametrize("preset", ["paper", "tiny"])
+def test_fast_dense_edgeconv_equals_the_literal_one(preset):
+    net, cfg = _net(preset)
+    net.train()  # BatchNorm in batch-statistics mode: the same in both paths
+    x = torch.randn(2, cfg.n_points, cfg.prep_channels, generator=torch.Generator().manual_seed(1))
+    for block in net.features.blocks:
+        torch.testing.assert_close(block(x), block.forward_reference(x), rtol=1e-4, atol=1e-4)
+
+
+def test_knn_excludes_the_point_itself():
+    x = torch.tensor([[[0.0], [1.0], [3.0], [7.0]]])
+    idx = knn_indices(x, 2)
+    assert idx[0].tolist() == [[1, 2], [0, 2], [1, 0], [2, 1]]
+
+
+def test_output_ignores_point_order_and_depends_on_view_state():
+    net, cfg = _net("tiny", m=6)
+    net.eval()
+    gen = torch.Generator().manual_seed(2)
+    p = torch.randn(1, cfg.n_points, 3, generator=gen)
+    v = torch.zeros(1, 6)
+    with torch.inference_mode():
+        out = net(p, v)
+        torch.testing.assert_close(net(p[:, torch.randperm(cfg.n_points, generator=gen)], v),
+                                   out, rtol=1e-5, atol=1e-5)
+        v2 = v.clone()
+        v2[0, 3] = 1
+        assert not torch.allclose(net(p, v2), out)
+
+
+def test_init_uses_the_given_generator_only():
+    a, _ = _net("tiny", seed=3)
+    torch.manual_seed(123)
+    b, _ = _net("tiny", seed=3)
+    c, _ = _net("tiny", seed=4)
+    sa, sb, sc = a.state_dict(), b.state_dict(), c.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert not all(torch.equal(sa[k], sc[k]) for k in sa)
+
+
+def test_sample_points():
+    rng = np.random.default_rng(0)
+    cloud = rng.normal(size=(1000, 3))
+    s = sample_points(cloud, 512, rng)
+    assert s.shape == (512, 3) and s.dtype == np.float32
+    rows = {tuple(r) for r in cloud.astype(np.float32)}
+    assert all(tuple(r) in rows for r in s)
+    assert len({tuple(r) for r in s}) == 512  # no repeats when n >= n_points
+    small = sample_points(cloud[:10], 64, rng)  # with replacement
+    assert small.shape == (64, 3) and len({tuple(r) for r in small}) <= 10
+    assert np.array_equal(sample_points(np.zeros((0, 3)), 8, rng), np.zeros((8, 3)))
+
+
+def test_predict_ig_keeps_mode_and_device():
+    net, cfg = _net("tiny", m=5)
+    net.train()
+    out = predict_ig(net, np.zeros((cfg.n_points, 3)), np.zeros(5, bool), CPU)
+    assert out.shape == (5,) and net.training
+    assert pick_device().type in ("cpu", "cuda")
+
+
+@pytest.mark.skipif(not os.environ.get("SSLNBV_BENCH"), reason="timing: set SSLNBV_BENCH=1")
+@pytest.mark.parametrize("preset", ["paper", "fast", "tiny"])
+def test_forward_time(preset):
+    """Forward pass, batch 1 (paper: < 0.03 s for 512 points on a 2-core CPU)."""
+    torch.set_num_threads(min(2, os.cpu_count() or 1))
+    net, cfg = _net(preset)
+    net.eval()
+    p, v = torch.randn(1, cfg.n_points, 3), torch.zeros(1, 33)
+    times = []
+    with torch.inference_mode():
+        for _ in range(5):
+            net(p, v)
+        for _ in range(50):
+            start = time.perf_counter()
+            net(p, v)
+            times.append(time.perf_counter() - start)
+    print(f"{preset}: forward min {min(times) * 1e3:.1f} ms, "
+          f"median {np.median(times) * 1e3:.1f} ms")
+    if preset == "paper":
+        assert np.median(times) < 0.03
