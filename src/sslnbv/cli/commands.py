@@ -249,12 +249,13 @@ def demo(
 def bench(
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
     quick: bool = typer.Option(False, help="A fast smoke run (smaller camera, fewer trials)."),
+    threads: int = typer.Option(0, help="Torch threads (0: torch's default; --quick: 1)."),
 ) -> None:
     """The speed table: IG prediction per planner, capture, novelty, an iteration, a
     training step, against this machine's GEMM rate (Table 1)."""
     from sslnbv.evaluation.bench import render_bench, run_bench
 
-    result = run_bench(quick=quick)
+    result = run_bench(quick=quick, threads=threads or None)
     if json_out:
         emit_json(result)
         return

@@ -1,0 +1,672 @@
+"""`sslnbv bench`: the speed table, each figure measured here with warm-up and the median
+of repeated trials, and the network figures held against this machine's own GEMM rate.
+
+Every figure times the library functions the planners and the online loop call, on a real
+S1 cycle (plant T6, 0.5 m, three views taken); nothing here re-implements them. Table 1
+of the paper gives the two IG-prediction figures; :data:`TARGETS` holds what this machine
+must reach. ``--quick`` (a smaller camera, fewer trials and sizes, a smaller training
+batch) only checks that everything runs: its capture and training figures are not those
+of the table.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from sslnbv.env.factory import CycleFactory
+from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.world.scenarios import Placement, Scenario, get_scenario
+
+BENCH_PLANT = "T6"
+"""A class-B tomato, 0.5 m tall: the plant every figure is measured on."""
+PRESETS = ("paper", "fast", "tiny")
+"""Network / training presets of :func:`~sslnbv.learning.config.ssl_config` measured."""
+PREDICTION_TRIALS = 21
+"""Trials of the forward-pass figures (a few ms each; ``--quick``: ``repeats``)."""
+TRAIN_BATCH = 32
+"""N of the training-step figure (the paper's batch size)."""
+QUICK_BATCH = 2
+"""Training batch of ``--quick`` (BatchNorm needs two): a paper-preset step at N = 32
+takes seconds on a CPU."""
+TRAIN_BUDGET_S = 10.0
+"""Seconds of timed training steps per preset (at least two steps, at most ``repeats``);
+``--quick`` times one."""
+QUICK_THREADS = 1
+"""Torch threads of ``--quick`` unless told: on two cores shared with other jobs one
+thread is faster and steadier than two (``ig_prediction_pcnbv_by_threads`` says how much)."""
+ITERATION_STEPS = ("predict", "choose", "capture", "measure_ig", "store", "fuse", "train")
+"""Steps 1-7 of section 2.1.1, in order."""
+
+TARGETS: dict[str, tuple[str, float | None]] = {
+    "ig_prediction_pcnbv_s": ("0.03/0.0039 s", 0.03),
+    "ig_prediction_voxel_s": ("22/3.19 s", 0.5),
+    "capture_s": ("-", 0.1),
+    "novelty_s": ("-", 0.02),
+}
+"""Figure -> (the paper's CPU / GPU value, Table 1; seconds this 2-core CPU must stay
+under)."""
+
+
+# -- timing ----------------------------------------------------------------------------------
+def time_trials(fn: Callable[[], object], repeats: int, warmup: int = 1) -> list[float]:
+    """Wall times of ``fn`` over ``repeats`` calls after ``warmup`` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return times
+
+
+def median_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
+    """Median wall time of ``fn`` over ``repeats`` calls after ``warmup`` untimed ones."""
+    return float(np.median(time_trials(fn, repeats, warmup)))
+
+
+def _sync(device: Any) -> Callable[[], None]:
+    """Waits for queued GPU work (a no-op on the CPU), so a timing covers the work."""
+    import torch
+
+    dev = torch.device(device)
+    return (lambda: torch.cuda.synchronize(dev)) if dev.type == "cuda" else (lambda: None)
+
+
+def count_flops(fn: Callable[[], object]) -> tuple[int, float]:
+    """FLOPs of one call of ``fn`` (``torch.utils.flop_counter``) and its wall time.
+
+    The counter sees the matrix products torch dispatches (linear layers, ``bmm``), not
+    the elementwise work, so the achieved rate is a lower bound on the work done.
+    """
+    from torch.utils.flop_counter import FlopCounterMode
+
+    t0 = time.perf_counter()
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return int(counter.get_total_flops()), time.perf_counter() - t0
+
+
+# -- the machine -----------------------------------------------------------------------------
+def machine() -> dict:
+    """What ran the benchmark."""
+    import torch
+
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if "model name" in line)
+    except (OSError, StopIteration):
+        pass
+    info: dict[str, Any] = {
+        "cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+        "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
+        "platform": platform.platform()}
+    try:
+        info["load_avg_1min"] = round(os.getloadavg()[0], 2)  # other jobs share the cores
+    except OSError:
+        pass
+    if torch.cuda.is_available():
+        info["gpu"] = torch.cuda.get_device_name(0)
+    return info
+
+
+def machine_line(info: dict) -> str:
+    """One line saying what ran the benchmark."""
+    text = (f"{info['cpu']}, {info['cores']} cores, torch {info['torch']} "
+            f"({info['torch_threads']} threads), Python {info['python']}")
+    if "load_avg_1min" in info:
+        text += f", load {info['load_avg_1min']}"
+    return text + (f", GPU {info['gpu']}" if "gpu" in info else "")
+
+
+def gemm_gflops(device: str = "cpu", n: int = 2048, repeats: int = 5) -> float:
+    """This machine's float32 matrix-multiply rate through torch, GFLOP/s."""
+    import torch
+
+    a = torch.randn(n, n, device=device, generator=torch.Generator(device).manual_seed(0))
+    b = torch.randn(n, n, device=device, generator=torch.Generator(device).manual_seed(1))
+    sync = _sync(device)
+
+    def run() -> None:
+        a @ b
+        sync()
+
+    return 2 * n**3 / median_time(run, repeats) / 1e9
+
+
+# -- the scene and the geometry figures ------------------------------------------------------
+def bench_scene(scenario: Scenario, plant: str = BENCH_PLANT, n_views: int = 3, seed: int = 0):
+    """A cycle of ``plant`` with ``n_views`` views taken: a realistic partial reconstruction."""
+    factory = CycleFactory(scenario, (plant,))
+    cycle = factory.simulate(plant, Placement((0.04, -0.02, 0.0), 40.0),
+                             np.random.default_rng(seed))
+    cycle.reset(0)
+    for v in (16, 27, 8, 20, 4, 31, 12, 24)[: n_views - 1]:
+        cycle.step(v)
+    return cycle
+
+
+def next_view(cycle) -> int:
+    """The first candidate the cycle has not visited: the view the figures capture."""
+    return int(np.flatnonzero(~cycle.state.visited)[0])
+
+
+def bench_capture(cycle, repeats: int) -> float:
+    """One simulated capture at the camera's full resolution, VoxelGrid included."""
+    source = cycle.source
+    pose = cycle.candidates[next_view(cycle)]
+    rng = np.random.default_rng(0)
+    return median_time(lambda: source.sensor.capture(source.scene, pose, rng), repeats)
+
+
+def surface_cloud(n_points: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3) points on a wavy surface patch at about 3 mm spacing, jittered: the density
+    of a real plant cloud at any size."""
+    uv = rng.random((n_points, 2)) * np.sqrt(n_points) * 0.003
+    z = 0.05 * np.sin(uv[:, 0] * 20) * np.cos(uv[:, 1] * 20)
+    return np.c_[uv, z] + rng.normal(0, 0.0005, (n_points, 3))
+
+
+def bench_novelty(n_view: int, n_accumulated: int, repeats: int, delta_m: float = 0.003,
+                  seed: int = 0) -> dict:
+    """Eq. (2) IG of a view against an accumulated cloud: KD-tree build and query times.
+
+    The cycle keeps P^a's tree between the IG queries of one state (an oracle's 33), so
+    the query alone is what one IG costs and the build is paid once per fused view.
+    """
+    from scipy.spatial import cKDTree
+
+    from sslnbv.geometry.metrics import information_gain
+
+    rng = np.random.default_rng(seed)
+    acc, view = surface_cloud(n_accumulated, rng), surface_cloud(n_view, rng)
+    tree = cKDTree(acc)
+    return {"query_s": median_time(lambda: information_gain(view, tree, delta_m), repeats),
+            "build_s": median_time(lambda: cKDTree(acc), repeats)}
+
+
+def bench_cycle_steps(cycle, repeats: int) -> dict:
+    """Steps 3, 4 and 6 of an iteration on the cycle's state, seconds each.
+
+    ``cycle.step`` does the three in one call; here they are the library calls it makes:
+    the capture of the next view (3), its Eq. 2 IG (4) against P^a including the KD-tree
+    of P^a (the cycle rebuilds it once per fused view) and the fusion into P^a (6). The
+    fusion queries the tree again where ``cycle.step`` shares one query between 4 and 6,
+    so the sum overstates the cycle by one query (``novelty_s`` is that query's size).
+    The reconstruction ratio R, which the cycle also updates, is evaluation, not a step.
+    """
+    from scipy.spatial import cKDTree
+
+    from sslnbv.geometry.metrics import fuse, information_gain
+
+    source, delta = cycle.source, cycle.delta_m
+    pose, acc = cycle.candidates[next_view(cycle)], cycle.state.accumulated
+    rng = np.random.default_rng(0)
+    cloud = source.sensor.capture(source.scene, pose, rng)
+    tree = cKDTree(acc)
+    return {
+        "capture": median_time(lambda: source.sensor.capture(source.scene, pose, rng), repeats),
+        "measure_ig": median_time(lambda: information_gain(cloud, cKDTree(acc), delta), repeats),
+        "fuse": median_time(lambda: fuse(acc, cloud, delta, tree), repeats),
+        "points_view": len(cloud), "points_accumulated": len(acc),
+    }
+
+
+# -- Voxel-NBV -------------------------------------------------------------------------------
+def voxel_planner(cycle, device: str | None = None):
+    """A Voxel-NBV planner with the cycle's views integrated; also the integration time."""
+    from sslnbv.planners.voxel import VoxelNBVPlanner
+
+    planner = VoxelNBVPlanner(device=device)
+    planner.reset(cycle, np.random.default_rng(0))
+    t0 = time.perf_counter()
+    planner.integrate(cycle.state)
+    return planner, time.perf_counter() - t0
+
+
+def bench_voxel(cycle, n_candidates: int, repeats: int, device: str | None = None,
+                planner=None, warmup: int = 1) -> dict:
+    """Voxel-NBV IG of ``n_candidates`` cylinder views (a multiple of 3) on the cycle's map.
+
+    The ``warmup`` untimed calls compile the numba kernel (or load it from numba's
+    cache). ``planner``: one from :func:`voxel_planner`, to score several candidate sets
+    on the same map without integrating it again.
+    """
+    from sslnbv.planners.voxel import candidate_gains, candidate_rays
+
+    integrate_s = None
+    if planner is None:
+        planner, integrate_s = voxel_planner(cycle, device)
+    scen = cycle.source.scenario
+    if n_candidates % len(scen.heights_m):
+        raise ValueError(f"n_candidates must be a multiple of {len(scen.heights_m)}, "
+                         f"got {n_candidates}")
+    angles = tuple(np.linspace(0.0, 360.0, n_candidates // len(scen.heights_m), endpoint=False))
+    views = list(replace(scen, angles_deg=angles).candidates())
+    origins, dirs = candidate_rays(views, cycle.camera, planner.config)
+    gains: list[np.ndarray] = []
+
+    def score() -> None:
+        gains[:] = [candidate_gains(planner.grid, origins, dirs, planner.config,
+                                    planner.backend, planner.device)]
+
+    times = time_trials(score, repeats, warmup)
+    out = {"seconds": float(np.median(times)), "min_s": float(np.min(times)),
+           "n_candidates": n_candidates, "rays_per_view": int(dirs.shape[1]),
+           "samples_per_ray": planner.config.samples_per_ray,
+           "grid_shape": list(planner.grid.shape), "backend": planner.backend,
+           "best_view": int(np.argmax(gains[0]))}
+    if integrate_s is not None:
+        out["integrate_s"] = integrate_s
+    return out
+
+
+# -- the network: IG prediction, an SSL-NBV iteration, a training step -----------------------
+def _filled_buffer(cfg, n_candidates: int, accumulated: np.ndarray, capacity: int,
+                   rng: np.random.Generator):
+    """A replay buffer of ``capacity`` samples drawn from ``accumulated``, as step 5 stores
+    them: points sampled from P^a, a random V and a one-hot weak target."""
+    from sslnbv.learning.buffer import ReplayBuffer
+    from sslnbv.learning.losses import weak_target
+    from sslnbv.learning.network import sample_points
+
+    buffer = ReplayBuffer(capacity, cfg.network.n_points, n_candidates)
+    for _ in range(capacity):
+        visited = rng.random(n_candidates) < 0.2
+        buffer.add(sample_points(accumulated, cfg.network.n_points, rng),
+                   visited.astype(np.float32),
+                   *weak_target(int(rng.integers(n_candidates)), float(rng.random()),
+                                n_candidates))
+    return buffer
+
+
+def bench_train_step(net, cfg, buffer, batch_size: int, device: Any, max_repeats: int,
+                     quick: bool = False) -> dict:
+    """One Adam step of the online loop (step 7) on a batch of ``batch_size``.
+
+    The first step is counted (FLOPs) and is the warm-up; then as many timed steps as fit
+    in :data:`TRAIN_BUDGET_S`, at least two, at most ``max_repeats``. ``quick``: the
+    counted step is the only one and its time is the figure.
+    """
+    from sslnbv.learning.online import make_optimizer, optimisation_step
+
+    optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_updates,
+                                          cfg.lr_gamma)
+    rng, sync = np.random.default_rng(0), _sync(device)
+
+    def step() -> None:
+        optimisation_step(net, optimizer, scheduler, buffer.sample(batch_size, rng, device),
+                          weak=True)
+        sync()
+
+    flops, first_s = count_flops(step)
+    if quick:
+        return {"seconds": first_s, "flops": flops, "batch": batch_size, "trials": 1}
+    repeats = max(2, min(max_repeats, int(TRAIN_BUDGET_S // max(first_s, 1e-9))))
+    return {"seconds": median_time(step, repeats, warmup=0), "flops": flops,
+            "batch": batch_size, "trials": repeats}
+
+
+def bench_prediction(net, points: np.ndarray, visited: np.ndarray, device: Any,
+                     repeats: int, warmup: int = 1) -> dict:
+    """Step 1's forward pass (``predict_ig``: all M views at once): its FLOPs (the counted
+    call is a warm-up too), and the median and min of ``repeats`` trials."""
+    from sslnbv.learning.network import predict_ig
+
+    def run() -> None:
+        predict_ig(net, points, visited, device)
+
+    flops, _ = count_flops(run)
+    times = time_trials(run, repeats, warmup)
+    return {"median_s": float(np.median(times)), "min_s": float(np.min(times)),
+            "flops": flops}
+
+
+def _threads_check(net, points, visited, repeats: int, measured: dict) -> dict:
+    """The paper-preset forward at 1 and 2 torch threads (CPU): on two shared cores the
+    OpenMP barrier of the second thread can cost more than it gains. ``measured``: the
+    figure at the current thread count, reused."""
+    import torch
+
+    current = torch.get_num_threads()
+    out = {str(current): {k: measured[k] for k in ("median_s", "min_s")}}
+    try:
+        for n in sorted({1, min(2, os.cpu_count() or 1)} - {current}):
+            torch.set_num_threads(n)
+            t = bench_prediction(net, points, visited, "cpu", repeats)
+            out[str(n)] = {"median_s": t["median_s"], "min_s": t["min_s"]}
+    finally:
+        torch.set_num_threads(current)
+    return dict(sorted(out.items()))
+
+
+def _learning_preset(preset: str, cycle, quick: bool, repeats: int, gemm: float,
+                     device: Any, cycle_steps: dict) -> dict:
+    """Prediction, the seven steps of one iteration and a training step of ``preset``."""
+    import torch
+
+    from sslnbv.learning.config import ssl_config
+    from sslnbv.learning.exploration import epsilon_greedy
+    from sslnbv.learning.losses import weak_target
+    from sslnbv.learning.network import build_network, predict_ig, sample_points
+
+    cfg = ssl_config(preset)
+    dev, m = torch.device(device), cycle.n_candidates
+    net = build_network(cfg.network, m, dev, torch.Generator().manual_seed(0))
+    state, rng = cycle.state, np.random.default_rng(0)
+    acc, view_state = state.accumulated, state.view_state
+    points = sample_points(acc, cfg.network.n_points, rng)
+    pred = bench_prediction(net, points, state.visited, dev,
+                            repeats if quick else PREDICTION_TRIALS, warmup=0 if quick else 1)
+
+    # One iteration, steps 1-7 (section 2.1.1), each by the call the online loop makes.
+    predicted = predict_ig(net, points, state.visited, dev)
+    view, ig = next_view(cycle), 0.5
+    train_batch = QUICK_BATCH if quick else TRAIN_BATCH
+    step7_batch = min(cfg.batch_size, train_batch)
+    buffer = _filled_buffer(cfg, m, acc, 2 * max(train_batch, step7_batch), rng)
+    train = bench_train_step(net, cfg, buffer, train_batch, dev, repeats, quick)
+    step7 = train if step7_batch == train_batch else bench_train_step(
+        net, cfg, buffer, step7_batch, dev, repeats, quick)
+    steps = {  # (1) is sample_points then predict_ig, the latter timed above
+        "predict": median_time(lambda: sample_points(acc, cfg.network.n_points, rng),
+                               repeats) + pred["median_s"],
+        "choose": median_time(lambda: epsilon_greedy(predicted, state.visited, cfg.eps_min,
+                                                     rng), repeats),
+        "capture": cycle_steps["capture"],
+        "measure_ig": cycle_steps["measure_ig"],
+        "store": median_time(lambda: buffer.add(points, view_state,
+                                                *weak_target(view, ig, m)), repeats),
+        "fuse": cycle_steps["fuse"],
+        "train": step7["seconds"],
+    }
+    pred_gflops = pred["flops"] / pred["median_s"] / 1e9
+    train_gflops = train["flops"] / train["seconds"] / 1e9
+    return {
+        "prediction_s": pred["median_s"], "prediction_min_s": pred["min_s"],
+        "prediction_gflop": pred["flops"] / 1e9, "prediction_gflops": pred_gflops,
+        "prediction_gemm_share": pred_gflops / gemm,
+        "iteration_s": float(sum(steps.values())), "iteration_steps": steps,
+        "iteration_train_batch": step7_batch,
+        "train_step_s": train["seconds"], "train_batch": train_batch,
+        "train_trials": train["trials"], "train_gflop": train["flops"] / 1e9,
+        "train_gflops": train_gflops, "train_gemm_share": train_gflops / gemm,
+        "_net": net, "_points": points, "_prediction": pred,
+    }
+
+
+def bench_learning(quick: bool, repeats: int, gemm_gflops: float, device: Any,
+                   cycle=None, cycle_steps: dict | None = None) -> dict:
+    """The network figures of every preset on ``device``.
+
+    Returns ``ig_prediction_pcnbv_s`` (paper preset, 512 points, batch 1, M = 33) and,
+    per preset (a dict each): ``iteration_s`` (steps 1-7), ``iteration_steps``,
+    ``train_step_s`` (batch :data:`TRAIN_BATCH`, :data:`QUICK_BATCH` with ``quick``),
+    ``prediction_s``, and the achieved GFLOP/s of prediction and training with their share
+    of ``gemm_gflops``. On the CPU also the paper forward at 1 and 2 torch threads.
+    ``cycle`` defaults to :func:`bench_scene` of S1; ``cycle_steps`` (steps 3, 4, 6,
+    device-independent) to :func:`bench_cycle_steps` of it. The paper network comes
+    back under ``"paper_net"`` (not JSON: :func:`run_bench` reuses it and drops it).
+    """
+    import torch
+
+    cycle = cycle or bench_scene(get_scenario("s1"))
+    cycle_steps = cycle_steps or bench_cycle_steps(cycle, repeats)
+    per = {p: _learning_preset(p, cycle, quick, repeats, gemm_gflops, device, cycle_steps)
+           for p in PRESETS}
+    paper = per["paper"]
+    out: dict[str, Any] = {
+        "ig_prediction_pcnbv_s": paper["prediction_s"],
+        "ig_prediction_pcnbv_min_s": paper["prediction_min_s"],
+        "ig_prediction_pcnbv_gflops": paper["prediction_gflops"],
+        "ig_prediction_pcnbv_gemm_share": paper["prediction_gemm_share"],
+        "paper_net": paper["_net"],
+    }
+    if torch.device(device).type == "cpu":
+        out["ig_prediction_pcnbv_by_threads"] = _threads_check(
+            paper["_net"], paper["_points"], cycle.state.visited,
+            repeats if quick else PREDICTION_TRIALS, paper["_prediction"])
+    for key in ("prediction_s", "prediction_gflop", "prediction_gflops",
+                "prediction_gemm_share", "iteration_s", "iteration_steps",
+                "iteration_train_batch", "train_step_s", "train_batch", "train_trials",
+                "train_gflop", "train_gflops", "train_gemm_share"):
+        out[key] = {p: per[p][key] for p in PRESETS}
+    return out
+
+
+def bench_prediction_with_cloud(n_points_accumulated: int, repeats: int, net=None,
+                                device: Any = "cpu", warmup: int = 1) -> float:
+    """Step 1 against an accumulated cloud of ``n_points_accumulated`` points: drawing the
+    network's points from P^a (``sample_points``) and ``predict_ig``, paper preset
+    (``net``: a network to reuse)."""
+    import torch
+
+    from sslnbv.learning.config import ssl_config
+    from sslnbv.learning.network import build_network, predict_ig, sample_points
+
+    if net is None:
+        net = build_network(ssl_config("paper").network, 33, torch.device(device),
+                            torch.Generator().manual_seed(0))
+    rng = np.random.default_rng(0)
+    acc = surface_cloud(n_points_accumulated, rng)
+    visited = np.zeros(net.n_candidates, dtype=bool)
+    return median_time(lambda: predict_ig(net, sample_points(acc, net.cfg.n_points, rng),
+                                          visited, device), repeats, warmup)
+
+
+def bench_scaling(cycle, quick: bool, repeats: int, planner=None, net=None,
+                  voxel_33_s: float | None = None) -> dict:
+    """How costs grow: IG prediction and novelty with |P^a|, Voxel-NBV with candidates.
+
+    ``planner`` (from :func:`voxel_planner`, already compiled) and ``net`` (the paper
+    network, warm) are reused; so is ``voxel_33_s``, the 33-candidate figure.
+    """
+    sizes = (10_000, 50_000) if quick else (10_000, 50_000, 200_000)
+    cands = (33, 66) if quick else (33, 99, 297)
+    out = {
+        "novelty_s_by_accumulated": {str(n): bench_novelty(30_000, n, repeats)["query_s"]
+                                     for n in sizes},
+        "ig_prediction_pcnbv_s_by_accumulated": {
+            str(n): bench_prediction_with_cloud(n, repeats, net, warmup=0 if net else 1)
+            for n in sizes},
+    }
+    # Voxel-NBV last: its numba kernels reset torch's thread count (see run_bench).
+    warm = planner is not None
+    planner = planner or voxel_planner(cycle)[0]
+    voxel = {} if voxel_33_s is None else {"33": voxel_33_s}
+    for c in cands:
+        if str(c) not in voxel:
+            voxel[str(c)] = bench_voxel(cycle, c, 1 if quick else 3, planner=planner,
+                                        warmup=0 if warm else 1)["seconds"]
+    out["voxel_s_by_candidates"] = voxel
+    return out
+
+
+def checks(result: dict) -> dict:
+    """Figure -> whether it is under its target (:data:`TARGETS`); ``None`` where the run
+    does not say (the capture of ``--quick`` uses a smaller camera)."""
+    out: dict[str, bool | None] = {}
+    for key, (_, target) in TARGETS.items():
+        if target is None or key not in result:
+            continue
+        out[key] = None if result["quick"] and key == "capture_s" else result[key] < target
+    return out
+
+
+def run_bench(quick: bool = False, device: str | None = None,
+              threads: int | None = None) -> dict:
+    """Every figure of the speed table (``quick``: fewer trials, smaller scaling sizes,
+    a 320x240 camera, training batch :data:`QUICK_BATCH`, :data:`QUICK_THREADS` threads).
+
+    ``device``: also run the table on this torch device; default CUDA where available.
+    ``threads``: torch threads for the run (default: torch's own, restored afterwards).
+    Returns one JSON-ready dict (see ``sslnbv bench --json``).
+    """
+    import torch
+
+    default_threads = torch.get_num_threads()
+    try:
+        return _run_bench(quick, device, threads or (QUICK_THREADS if quick else
+                                                     default_threads))
+    finally:
+        torch.set_num_threads(default_threads)
+
+
+def _run_bench(quick: bool, device: str | None, threads: int) -> dict:
+    import torch
+
+    torch.set_num_threads(threads)
+    start = time.perf_counter()
+    sections: dict[str, float] = {}
+    clock = [start]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        sections[name], clock[0] = now - clock[0], now
+
+    repeats = 3 if quick else 7
+    s1 = get_scenario("s1")
+    if quick:  # a smaller camera keeps --quick fast; its figures are labelled as such
+        s1 = replace(s1, camera=CameraIntrinsics(width_px=320, height_px=240))
+    cycle = bench_scene(s1)
+    lap("scene")
+    out: dict[str, Any] = {"machine": machine(), "quick": quick,
+                           "camera": f"{s1.camera.width_px}x{s1.camera.height_px}",
+                           "plant": BENCH_PLANT, "repeats": repeats,
+                           "gemm_gflops": gemm_gflops(n=1024 if quick else 2048,
+                                                      repeats=repeats)}
+    steps = bench_cycle_steps(cycle, repeats)
+    out["capture_s"] = steps["capture"]
+    out["capture_points"] = steps["points_view"]
+    nov = bench_novelty(30_000, 100_000, repeats)
+    out["novelty_s"], out["novelty_tree_build_s"] = nov["query_s"], nov["build_s"]
+    lap("geometry")
+    planner, integrate_s = voxel_planner(cycle)
+    vox = bench_voxel(cycle, 33, repeats, planner=planner)
+    out["ig_prediction_voxel_s"] = vox.pop("seconds")
+    out["voxel"] = {**vox, "integrate_s": integrate_s}
+    lap("voxel")
+    # numba's OpenMP layer shares torch's libgomp: its parallel kernels (the voxel map)
+    # reset torch's thread count, so it is set again before every torch figure.
+    torch.set_num_threads(threads)
+    out.update(bench_learning(quick, repeats, out["gemm_gflops"], "cpu", cycle, steps))
+    net = out.pop("paper_net")
+    lap("learning")
+    torch.set_num_threads(threads)
+    out["scaling"] = bench_scaling(cycle, quick, repeats, planner, net,
+                                   out["ig_prediction_voxel_s"])
+    lap("scaling")
+    if device is None:
+        device = "cuda" if torch.cuda.is_available() else None
+    if device and device != "cpu":
+        torch.set_num_threads(threads)
+        gemm = gemm_gflops(device, 4096, repeats)
+        out["cuda"] = {"device": device, "gemm_gflops": gemm,
+                       "ig_prediction_voxel_s": bench_voxel(cycle, 33, repeats, device)["seconds"],
+                       **bench_learning(quick, repeats, gemm, device, cycle, steps)}
+        del out["cuda"]["paper_net"]
+        lap("cuda")
+    out["checks"] = checks(out)
+    out["bench_s"] = time.perf_counter() - start
+    out["sections_s"] = sections
+    return out
+
+
+# -- the table -------------------------------------------------------------------------------
+STEP_LABELS = ("predict", "choose", "capture", "IG", "store", "fuse", "train")
+"""Short column names of :data:`ITERATION_STEPS`."""
+
+
+def _ms(x: float | None) -> str:
+    """Seconds as milliseconds, three significant digits (the tables' unit)."""
+    if x is None:
+        return "-"
+    ms = x * 1e3
+    return f"{ms:.0f}" if ms >= 100 else f"{ms:.3g}" if ms >= 0.1 else "<0.1"
+
+
+def _verdict(ok: bool | None) -> str:
+    return {True: "[green]PASS[/]", False: "[red]FAIL[/]", None: "-"}[ok]
+
+
+def _gpu(cuda: dict | None, key: str, preset: str | None = None) -> list[str]:
+    """The GPU column's cell, or no cell when no GPU ran."""
+    if cuda is None:
+        return []
+    value = cuda.get(key)
+    return [_ms(value[preset] if isinstance(value, dict) and preset else value)]
+
+
+def render_bench(result: dict) -> list:
+    """Rich renderables of a :func:`run_bench` result: the speed table (with the paper's
+    figure, the target and whether it holds, and each network figure's GFLOP/s and share
+    of GEMM), the seven steps of one iteration per preset, and how costs grow."""
+    from rich import box
+    from rich.table import Table
+    from rich.text import Text
+
+    cuda = result.get("cuda")
+    quick = ("\n--quick: 320x240 camera, fewer trials, training batch "
+             f"{QUICK_BATCH}: not the table's figures") if result["quick"] else ""
+    head = Text(f"{machine_line(result['machine'])}\nfloat32 GEMM: "
+                f"{result['gemm_gflops']:.1f} GFLOP/s CPU"
+                + (f", {cuda['gemm_gflops']:.0f} GFLOP/s GPU" if cuda else "")
+                + f"; bench took {result['bench_s']:.0f} s{quick}")
+    table = Table(title="Speed, 33 candidates: median of trials after warm-up",
+                  box=box.SIMPLE, caption="GFLOP/s: achieved (share of the GEMM rate). "
+                  "Paper: Table 1, CPU/GPU. Iteration: steps 1-7 of section 2.1.1.")
+    for col in ("figure", "CPU ms", *(["GPU ms"] if cuda else []), "GFLOP/s", "paper s",
+                "target", "holds"):
+        table.add_column(col)
+    ok, gpu_cols = result["checks"], [""] if cuda else []
+
+    def row(name: str, key: str, rate: str = "", preset: str | None = None) -> None:
+        paper, target = TARGETS.get(key, ("-", None))
+        value = result[key] if preset is None else result[key][preset]
+        table.add_row(name, _ms(value), *_gpu(cuda, key, preset), rate, paper,
+                      f"< {_ms(target)}" if target else "report", _verdict(ok.get(key)))
+
+    row("PC-NBV IG, paper net", "ig_prediction_pcnbv_s",
+        f"{result['ig_prediction_pcnbv_gflops']:.1f} "
+        f"({result['ig_prediction_pcnbv_gemm_share']:.0%})")
+    for n, t in result.get("ig_prediction_pcnbv_by_threads", {}).items():
+        table.add_row(f"  at {n} torch thread{'s' * (n != '1')}", _ms(t["median_s"]),
+                      *gpu_cols, "", "", "", "")
+    row("Voxel-NBV IG, 3 mm", "ig_prediction_voxel_s")
+    row(f"capture {result['camera']}", "capture_s")
+    row("Eq. 2 IG 30k vs 100k", "novelty_s")
+    for p in PRESETS:
+        row(f"iteration, {p}", "iteration_s", preset=p)
+    for p in PRESETS:
+        row(f"train N={result['train_batch'][p]}, {p}", "train_step_s",
+            f"{result['train_gflops'][p]:.1f} ({result['train_gemm_share'][p]:.0%})", p)
+
+    steps = Table(title="One SSL-NBV iteration, steps 1-7, ms (CPU)", box=box.SIMPLE)
+    steps.add_column("preset")
+    for name in STEP_LABELS:
+        steps.add_column(name)
+    steps.add_column("total")
+    for p in PRESETS:
+        split = result["iteration_steps"][p]
+        steps.add_row(p, *(_ms(split[s]) for s in ITERATION_STEPS), _ms(result["iteration_s"][p]))
+
+    sc = result["scaling"]
+    growth = Table(title="How costs grow, ms (CPU)", box=box.SIMPLE)
+    for col in ("|P^a| points", "Eq. 2 IG query", "PC-NBV IG (sample + forward)"):
+        growth.add_column(col)
+    for n, t in sc["novelty_s_by_accumulated"].items():
+        growth.add_row(f"{int(n):,}", _ms(t), _ms(sc["ig_prediction_pcnbv_s_by_accumulated"][n]))
+    voxel = Table(title="Voxel-NBV IG against candidates, ms (CPU)", box=box.SIMPLE)
+    voxel.add_column("candidates")
+    voxel.add_column("ms")
+    for c, t in sc["voxel_s_by_candidates"].items():
+        voxel.add_row(c, _ms(t))
+    return [head, table, steps, growth, voxel]

@@ -1,0 +1,102 @@
+"""`sslnbv bench --quick --json`: the shape of its output (keys, types), never its times."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from rich.console import Console
+
+from sslnbv.evaluation.bench import (
+    ITERATION_STEPS,
+    PRESETS,
+    STEP_LABELS,
+    TARGETS,
+    median_time,
+    render_bench,
+)
+
+SECONDS = ("ig_prediction_pcnbv_s", "ig_prediction_voxel_s", "capture_s", "novelty_s",
+           "gemm_gflops")
+PER_PRESET = ("iteration_s", "train_step_s", "prediction_s", "train_gflops",
+              "train_gemm_share", "prediction_gflops", "prediction_gemm_share")
+
+
+@pytest.fixture(scope="module")
+def quick():
+    """One quick run through the command line, in its own process as a user runs it."""
+    done = subprocess.run([sys.executable, "-m", "sslnbv", "bench", "--quick", "--json"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stdout.strip().splitlines()
+    assert len(lines) == 1, "--json prints one JSON object and nothing else on stdout"
+    return json.loads(lines[0])
+
+
+def _positive_float(x) -> bool:
+    return isinstance(x, float) and x > 0
+
+
+def test_quick_json_has_every_figure(quick):
+    assert quick["quick"] is True and quick["camera"] == "320x240"
+    for key in SECONDS:
+        assert _positive_float(quick[key]), key
+    for key in PER_PRESET:
+        assert set(quick[key]) == set(PRESETS), key
+        assert all(_positive_float(v) for v in quick[key].values()), key
+    for p in PRESETS:
+        steps = quick["iteration_steps"][p]
+        assert list(steps) == list(ITERATION_STEPS)
+        assert all(isinstance(v, float) and v >= 0 for v in steps.values())
+        assert quick["iteration_s"][p] == pytest.approx(sum(steps.values()))
+        assert isinstance(quick["train_batch"][p], int)
+    assert {"cpu", "cores", "torch", "torch_threads"} <= set(quick["machine"])
+    assert all(_positive_float(t["median_s"])
+               for t in quick["ig_prediction_pcnbv_by_threads"].values())
+    assert "1" in quick["ig_prediction_pcnbv_by_threads"]
+
+
+def test_quick_json_checks_and_scaling(quick):
+    assert set(quick["checks"]) == set(TARGETS)
+    assert quick["checks"]["capture_s"] is None  # the quick camera is not the table's
+    assert all(isinstance(v, bool) for k, v in quick["checks"].items() if k != "capture_s")
+    sc = quick["scaling"]
+    for key in ("novelty_s_by_accumulated", "ig_prediction_pcnbv_s_by_accumulated",
+                "voxel_s_by_candidates"):
+        assert len(sc[key]) >= 2, key
+        assert all(k.isdigit() and _positive_float(v) for k, v in sc[key].items()), key
+    assert list(sc["novelty_s_by_accumulated"]) == list(
+        sc["ig_prediction_pcnbv_s_by_accumulated"])
+    assert "33" in sc["voxel_s_by_candidates"]
+    assert quick["voxel"]["backend"] in ("numba", "torch")
+    assert "cuda" not in quick or _positive_float(quick["cuda"]["ig_prediction_pcnbv_s"])
+
+
+def test_render_bench_shows_every_figure_and_verdict(quick):
+    console = Console(record=True, width=160)
+    for part in render_bench(quick):
+        console.print(part)
+    text = console.export_text()
+    for word in ("PC-NBV IG", "Voxel-NBV IG", "capture", "Eq. 2", "GEMM", "quick",
+                 *PRESETS, *STEP_LABELS):
+        assert word in text, word
+    assert "PASS" in text or "FAIL" in text
+
+
+def test_render_bench_adds_a_gpu_column(quick):
+    """Where a GPU ran, its figures sit beside the CPU's (faked here from the CPU run)."""
+    keys = ("gemm_gflops", "ig_prediction_pcnbv_s", "ig_prediction_voxel_s", "iteration_s",
+            "train_step_s")
+    result = {**quick, "cuda": {k: quick[k] for k in keys}}
+    console = Console(record=True, width=200)
+    for part in render_bench(result):
+        console.print(part)
+    assert "GPU" in console.export_text()
+
+
+def test_median_time_counts_only_timed_calls():
+    calls = []
+    assert median_time(lambda: calls.append(1), repeats=3, warmup=2) >= 0
+    assert len(calls) == 5
