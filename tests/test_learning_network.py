@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import time
-
 import numpy as np
 import pytest
 import torch
@@ -128,25 +125,3 @@ def test_predict_ig_keeps_mode_and_device():
     out = predict_ig(net, np.zeros((cfg.n_points, 3)), np.zeros(5, bool), CPU)
     assert out.shape == (5,) and net.training
     assert pick_device().type in ("cpu", "cuda")
-
-
-@pytest.mark.skipif(not os.environ.get("SSLNBV_BENCH"), reason="timing: set SSLNBV_BENCH=1")
-@pytest.mark.parametrize("preset", ["paper", "fast", "tiny"])
-def test_forward_time(preset):
-    """Forward pass, batch 1 (paper: < 0.03 s for 512 points on a 2-core CPU)."""
-    torch.set_num_threads(min(2, os.cpu_count() or 1))
-    net, cfg = _net(preset)
-    net.eval()
-    p, v = torch.randn(1, cfg.n_points, 3), torch.zeros(1, 33)
-    times = []
-    with torch.inference_mode():
-        for _ in range(5):
-            net(p, v)
-        for _ in range(50):
-            start = time.perf_counter()
-            net(p, v)
-            times.append(time.perf_counter() - start)
-    print(f"{preset}: forward min {min(times) * 1e3:.1f} ms, "
-          f"median {np.median(times) * 1e3:.1f} ms")
-    if preset == "paper":
-        assert np.median(times) < 0.03

@@ -77,3 +77,11 @@ def test_resume_equals_an_uninterrupted_run(tmp_path):
     a, b = load_checkpoint(straight), load_checkpoint(resumed)
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
     assert a["iteration"] == b["iteration"] == 4 * 3
+
+
+def test_offline_eval_column(tmp_path):
+    cfg = offline_config("tiny", epochs=2, eval_every=1, eval_cycles=2)
+    train_pcnbv(cfg, RecordingFactory(), tmp_path, 0, device=CPU)
+    with open(tmp_path / "metrics.csv", newline="") as fh:
+        scores = [float(r["eval_recon"]) for r in csv.DictReader(fh)]
+    assert len(scores) == 2 and all(0 < s <= 1 for s in scores)

@@ -146,3 +146,19 @@ def test_a_cycle_needs_two_views(tmp_path):
     with pytest.raises(ValueError, match="at least 2 views"):
         train_sslnbv(ssl_config("tiny", views_per_cycle=1), fake_factory, tmp_path, 0,
                      device=CPU)
+
+
+def test_resume_is_exact_on_the_real_environment(make_cycle, tmp_path):
+    """The toy plant in small S1: a break at 4 (mid-cycle) and a resume to 8 == 8 straight."""
+
+    def factory(rng):
+        return make_cycle(int(rng.integers(2**31)))
+
+    straight = train_sslnbv(ssl_config("tiny", iterations=8), factory, tmp_path / "a", 0,
+                            device=CPU)
+    train_sslnbv(ssl_config("tiny", iterations=4), factory, tmp_path / "b", 0, device=CPU)
+    resumed = train_sslnbv(ssl_config("tiny", iterations=8), factory, tmp_path / "b", 0,
+                           resume=True, device=CPU)
+    a, b = load_checkpoint(straight), load_checkpoint(resumed)
+    assert a["n_candidates"] == 33
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])

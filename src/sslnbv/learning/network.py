@@ -12,9 +12,9 @@ Layout (defaults of :class:`NetworkConfig`, M candidates)::
 As in PU-GAN's feature extractor (which PC-NBV uses), the first 1x1 conv has no
 activation and acts as block 1's prep conv, neighbours are found in the feature space of
 each block's input with the point itself excluded, and the last layer of every dense block
-is linear. BatchNorm + ReLU follow every other hidden conv / linear layer (the public
-PyTorch port); the attention convs have ReLU but no BatchNorm, the last MLP1 layer and
-the output layer are linear, as in the original TensorFlow code.
+is linear. All remaining hidden conv / linear layers get BatchNorm + ReLU (the public
+PyTorch port adds the BatchNorm); the attention convs have ReLU but no BatchNorm, and the
+last MLP1 layer and the output layer are linear, as in the original TensorFlow code.
 
 Features are kept channels-last, ``(B, N, C)``, so every 1x1 conv is one ``nn.Linear``
 matmul over all points.

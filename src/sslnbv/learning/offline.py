@@ -86,8 +86,9 @@ def train_pcnbv(
                "annotations": run.annotations, "samples": run.samples, "eval_recon": None,
                "wall_time_s": run.wall_time_s}
         if cfg.eval_every and run.epoch % cfg.eval_every == 0:
+            n_views = min(cfg.views_per_cycle, run.net.n_candidates)
             row["eval_recon"] = evaluate_cycles(run.net, env_factory, cfg.eval_cycles,
-                                                cfg.views_per_cycle, run.val_seed, device)
+                                                n_views, run.val_seed, device)
         metrics.write(row)
         if progress is not None:
             progress(row)
