@@ -17,6 +17,17 @@ from sslnbv.world.sources import SimulatedSource
 SMALL_CAMERA = CameraIntrinsics(width_px=160, height_px=120)
 
 
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Tiny nets run faster on one thread, and the test machine is shared."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def toy():
     return toy_plant(n_leaves=12, height_m=0.45, seed=1)

@@ -20,15 +20,6 @@ from sslnbv.learning.config import ssl_config
 from sslnbv.learning.network import build_network
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny nets run faster on one thread, and the test machine is shared."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def _payload():
     cfg = ssl_config("tiny")
     gen = torch.Generator().manual_seed(0)

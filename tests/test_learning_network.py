@@ -19,15 +19,6 @@ from sslnbv.learning.network import (
 CPU = torch.device("cpu")
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny nets run faster on one thread, and the test machine is shared."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def _net(preset: str = "tiny", m: int = 33, seed: int = 0):
     cfg = ssl_config(preset).network
     return build_network(cfg, m, CPU, torch.Generator().manual_seed(seed)), cfg

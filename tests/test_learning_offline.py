@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 
 import numpy as np
-import pytest
 import torch
 
 from sslnbv.learning.checkpoint import load_checkpoint
@@ -14,15 +13,6 @@ from sslnbv.learning.offline import train_pcnbv
 from test_learning_fakes import FakeCycle
 
 CPU = torch.device("cpu")
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny nets run faster on one thread, and the test machine is shared."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 class RecordingFactory:
