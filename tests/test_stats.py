@@ -38,3 +38,20 @@ def test_summarize_contract_keys():
     assert s["final_recon_ratio"] == pytest.approx(0.91)
     assert s["plan_time_s_median"] == pytest.approx(0.02)
     assert len(s["recon_ratio_ci95"]) == 3
+
+
+def test_calibration_targets_on_known_curves():
+    from sslnbv.evaluation.calibration import targets
+
+    def figs(v9, final, auc):
+        return {"views_to_0.9": v9, "final_recon_ratio": final, "auc": auc}
+
+    classes = {"A": {"random": figs(8, 0.95, 0.80), "oracle": figs(5, 0.98, 0.85)},
+               "B": {"random": figs(None, 0.88, 0.70), "oracle": figs(7, 0.93, 0.80)}}
+    t = targets(classes)
+    assert t["A"] == {"random_views_to_0.9_ge_8": True, "random_final_le_0.96": True,
+                      "oracle_3_views_sooner": True}
+    assert t["B"]["random_views_to_0.9_ge_8"] and t["B"]["oracle_3_views_sooner"]
+    assert t["B_harder_than_A"]
+    classes["A"]["oracle"] = figs(6, 0.98, 0.85)
+    assert not targets(classes)["A"]["oracle_3_views_sooner"]
