@@ -23,7 +23,6 @@ from sslnbv.learning.checkpoint import (
     config_dict,
     load_checkpoint,
     network_from_checkpoint,
-    restore_rng_states,
     rng_states,
     save_checkpoint,
 )
@@ -37,7 +36,7 @@ from sslnbv.learning.online import (
     make_optimizer,
     make_rngs,
     optimisation_step,
-    warn_config_change,
+    restore_training,
 )
 
 METRIC_COLUMNS = ("iteration", "epoch", "loss", "annotations", "samples", "eval_recon",
@@ -171,22 +170,9 @@ def _start(cfg: OfflineConfig, env_factory: EnvFactory, rng_seed: int,
 
 
 def _resume(cfg: OfflineConfig, out_dir: Path, device: torch.device) -> _Run:
-    ckpt = load_checkpoint(out_dir / CHECKPOINT_NAME)
-    if ckpt["method"] != "pcnbv":
-        raise ValueError(f"{out_dir / CHECKPOINT_NAME} is a {ckpt['method']!r} checkpoint; "
-                         f"resume it with its own trainer")
-    warn_config_change(ckpt["train_config"], config_dict(cfg))
-    net = network_from_checkpoint(ckpt, device)
-    optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_epochs,
-                                          cfg.lr_gamma)
-    optimizer.load_state_dict(ckpt["optimizer"])
-    if scheduler is not None and ckpt["scheduler"] is not None:
-        scheduler.load_state_dict(ckpt["scheduler"])
-    buffer = ReplayBuffer(cfg.n_samples, net.cfg.n_points, net.n_candidates)
-    buffer.load_state_dict(ckpt["buffer"])
+    ckpt, net, optimizer, scheduler, buffer, rngs, torch_gen = restore_training(
+        out_dir, "pcnbv", cfg, cfg.lr_step_epochs, cfg.n_samples, device)
     extra = ckpt["extra"]
-    rngs, torch_gen, _ = make_rngs(extra["rng_seed"])
-    restore_rng_states(ckpt["rng"], rngs, torch_gen)
     return _Run(net, optimizer, scheduler, buffer, rngs, torch_gen, extra["rng_seed"],
                 extra["val_seed"], extra["samples"], extra["next_checkpoint"], extra["epoch"],
                 ckpt["iteration"], ckpt["annotations"], ckpt["wall_time_s"])

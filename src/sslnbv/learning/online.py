@@ -289,27 +289,35 @@ def _start(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
 
 def _resume(cfg: SSLConfig, env_factory: EnvFactory, out_dir: Path,
             device: torch.device) -> _Run:
-    ckpt = load_checkpoint(out_dir / CHECKPOINT_NAME)
-    if ckpt["method"] != "sslnbv":
-        raise ValueError(f"{out_dir / CHECKPOINT_NAME} is a {ckpt['method']!r} checkpoint; "
-                         f"resume it with its own trainer")
-    warn_config_change(ckpt["train_config"], config_dict(cfg))
-    net = network_from_checkpoint(ckpt, device)
-    optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_updates,
-                                          cfg.lr_gamma)
-    optimizer.load_state_dict(ckpt["optimizer"])
-    if scheduler is not None and ckpt["scheduler"] is not None:
-        scheduler.load_state_dict(ckpt["scheduler"])
-    buffer = ReplayBuffer(cfg.buffer_size, net.cfg.n_points, net.n_candidates)
-    buffer.load_state_dict(ckpt["buffer"])
+    ckpt, net, optimizer, scheduler, buffer, rngs, torch_gen = restore_training(
+        out_dir, "sslnbv", cfg, cfg.lr_step_updates, cfg.buffer_size, device)
     extra = ckpt["extra"]
-    rngs, torch_gen, _ = make_rngs(extra["rng_seed"])
-    restore_rng_states(ckpt["rng"], rngs, torch_gen)
     cycle, state = replay_cycle(env_factory, extra["cycle_seed"], extra["history"],
                                 extra["cycle_ig"])
     return _Run(net, optimizer, scheduler, buffer, rngs, torch_gen, extra["rng_seed"],
                 extra["val_seed"], cycle, state, extra["cycle_seed"], ckpt["iteration"],
                 extra["n_cycles"], ckpt["annotations"], ckpt["epsilon"], ckpt["wall_time_s"])
+
+
+def restore_training(out_dir: Path, method: str, cfg: Any, lr_step: int, capacity: int,
+                     device: torch.device) -> tuple:
+    """What every trainer resumes from its checkpoint: the checkpoint itself, the network,
+    the optimiser and scheduler, the replay buffer and the generators."""
+    ckpt = load_checkpoint(out_dir / CHECKPOINT_NAME)
+    if ckpt["method"] != method:
+        raise ValueError(f"{out_dir / CHECKPOINT_NAME} is a {ckpt['method']!r} checkpoint; "
+                         f"resume it with its own trainer")
+    warn_config_change(ckpt["train_config"], config_dict(cfg))
+    net = network_from_checkpoint(ckpt, device)
+    optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, lr_step, cfg.lr_gamma)
+    optimizer.load_state_dict(ckpt["optimizer"])
+    if scheduler is not None and ckpt["scheduler"] is not None:
+        scheduler.load_state_dict(ckpt["scheduler"])
+    buffer = ReplayBuffer(capacity, net.cfg.n_points, net.n_candidates)
+    buffer.load_state_dict(ckpt["buffer"])
+    rngs, torch_gen, _ = make_rngs(ckpt["extra"]["rng_seed"])
+    restore_rng_states(ckpt["rng"], rngs, torch_gen)
+    return ckpt, net, optimizer, scheduler, buffer, rngs, torch_gen
 
 
 RESUME_MAY_CHANGE = ("iterations", "epochs", "eval_every", "eval_cycles", "checkpoint_every")
