@@ -51,6 +51,24 @@ def test_registry_ids_and_classes() -> None:
         assert 0.4 <= plant_spec(pid).target_height_m <= 0.6
 
 
+def test_tomato_leaves_alternate_near_180_degrees() -> None:
+    key = "mainstem.phytomer_parameters.internode.phyllotactic_angle"
+    for pid in PLANT_IDS[:10]:
+        lo, hi = dict(plant_spec(pid).overrides)[key]
+        assert 160 <= lo < hi <= 200, pid
+
+
+def test_range_override_sets_a_uniform_distribution() -> None:
+    from sslnbv.world.helios import apply_overrides
+
+    base = {"internode": {"angle": {"distribution": "constant", "parameters": [137.5]}}}
+    out = apply_overrides(base, {"s.internode.angle": (170, 190)}, "s")
+    assert out["internode"]["angle"] == {"distribution": "uniform", "parameters": [170.0, 190.0]}
+    assert base["internode"]["angle"]["parameters"] == [137.5]  # the input is left alone
+    with pytest.raises(ValueError, match="a range is"):
+        apply_overrides(base, {"s.internode.angle": (1, 2, 3)}, "s")
+
+
 def test_unknown_id_lists_valid_ids() -> None:
     with pytest.raises(ValueError, match="T1.*P3"):
         load_plant("T11")

@@ -12,8 +12,9 @@ Shoot-parameter overrides
 (``PlantArchitecture.getCurrentShootParameters``) to a value, e.g.
 ``{"mainstem.max_nodes": 22, "mainstem.phytomer_parameters.leaf.prototype_scale": "x1.6"}``.
 The first part is the shoot type. A number sets a Helios random parameter to that
-constant; ``"x<f>"`` multiplies its parameters (a uniform range stays a range); any other
-value (a dict, a bool) replaces the entry as it is.
+constant; a ``(lo, hi)`` tuple makes it uniform on that range; ``"x<f>"`` multiplies its
+parameters (a uniform range stays a range); any other value (a dict, a bool) replaces the
+entry as it is.
 """
 
 from __future__ import annotations
@@ -90,6 +91,10 @@ def _override_value(current: Any, value: Any, path: str) -> Any:
         raise ValueError(f"shoot override {path!r}: cannot scale a {type(current).__name__}")
     if is_random and isinstance(value, int | float) and not isinstance(value, bool):
         return {"distribution": "constant", "parameters": [float(value)]}
+    if is_random and isinstance(value, tuple):
+        if len(value) != 2 or not all(isinstance(v, int | float) for v in value):
+            raise ValueError(f"shoot override {path!r}: a range is (lo, hi), got {value!r}")
+        return {"distribution": "uniform", "parameters": [float(v) for v in value]}
     return value
 
 

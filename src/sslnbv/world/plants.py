@@ -6,7 +6,9 @@ and B (T6-T10, more complex: more leaves, trusses with fruit), and three pepper 
 enough to occlude themselves about as much as the paper's plants: young Helios tomatoes
 are sparse, so the leaves are enlarged (``prototype_scale``), leaflets added
 (``leaves_per_petiole``) and the stem given more, shorter internodes; class B also
-gets trusses with fruit.
+gets trusses with fruit. The leaves alternate at about 180 deg (:data:`PHYLLOTAXY_DEG`),
+as on greenhouse tomatoes, so a plant is flattish and which views are taken matters:
+the Oracle reaches R = 0.9 at least 3 views before Random (``sslnbv plants --calibrate``).
 
 Generated meshes are cached as ``.npz`` under ``$SSLNBV_CACHE/plants`` (default
 ``~/.cache/sslnbv/plants``), keyed by a hash of the spec and :data:`CODE_VERSION`.
@@ -26,7 +28,7 @@ import numpy as np
 
 from sslnbv.world.mesh import ORGANS, PlantMesh, toy_plant, triangle_areas
 
-CODE_VERSION = 1
+CODE_VERSION = 2
 """Bump when the mesh a spec produces changes (Helios extraction, masking, parameters)."""
 
 TOY_ID = "toy"
@@ -34,6 +36,13 @@ TOY_ID = "toy"
 
 _LEAF = "mainstem.phytomer_parameters.leaf"
 _INFLO = "mainstem.phytomer_parameters.inflorescence"
+_INTERNODE = "mainstem.phytomer_parameters.internode"
+
+PHYLLOTAXY_DEG = (170.0, 190.0)
+"""Uniform range of the tomato phyllotactic angle: alternating, near-distichous leaves, as
+greenhouse tomatoes grow (Helios' default, 97.5-177.5 deg, spreads the leaves all round
+the stem). A flattish plant makes the choice of view matter: face-on views see much more
+than edge-on ones, so the Oracle pulls well ahead of Random."""
 
 
 @dataclass(frozen=True)
@@ -87,15 +96,18 @@ def _helios_version() -> str:
 def _tomato(
     pid: str, cls: str, seed: int, age: float, height: float, leaf_x: float, nodes: int,
     internode_m: float, side_shoot_p: tuple[float, float] = (0.0, 0.0), truss_p: float = 0.0,
+    phyllotaxy_deg: tuple[float, float] = PHYLLOTAXY_DEG,
 ) -> PlantSpec:
     """A tomato spec; the knobs are the ones that set how much the plant occludes itself.
 
     ``leaf_x`` scales the leaf size (Helios ``prototype_scale``), ``side_shoot_p`` is the
-    (min, max) bud-break probability of side shoots and ``truss_p`` that of trusses.
+    (min, max) bud-break probability of side shoots, ``truss_p`` that of trusses and
+    ``phyllotaxy_deg`` the (min, max) of the uniform phyllotactic angle.
     """
     overrides: dict[str, Any] = {
         f"{_LEAF}.prototype_scale": f"x{leaf_x}",
         f"{_LEAF}.leaves_per_petiole": 9,
+        f"{_INTERNODE}.phyllotactic_angle": tuple(float(a) for a in phyllotaxy_deg),
         "mainstem.max_nodes": nodes,
         "mainstem.internode_length_max": internode_m,
         "mainstem.vegetative_bud_break_probability_min": side_shoot_p[0],
@@ -116,18 +128,19 @@ _SPECS: dict[str, PlantSpec] = {
     for s in (
         # Side shoots are left off: Helios breaks them by chance, and one side shoot more or
         # less swings the difficulty from easy to unreconstructable (R(33) < 0.9).
+        # Leaves alternate at ~180 deg (PHYLLOTAXY_DEG), so each plant is flattish.
         # class A: 19-21 nodes of 9-leaflet leaves, no trusses
-        _tomato("T1", "A", 11, 50, 0.45, 3.1, 19, 0.030),
-        _tomato("T2", "A", 12, 50, 0.50, 3.0, 20, 0.030),
-        _tomato("T3", "A", 13, 52, 0.48, 3.2, 20, 0.028),
-        _tomato("T4", "A", 14, 50, 0.52, 3.3, 20, 0.030),
-        _tomato("T5", "A", 15, 55, 0.55, 3.0, 21, 0.029),
+        _tomato("T1", "A", 11, 50, 0.45, 3.85, 19, 0.030),
+        _tomato("T2", "A", 12, 50, 0.50, 3.75, 20, 0.030),
+        _tomato("T3", "A", 13, 52, 0.48, 4.0, 20, 0.028),
+        _tomato("T4", "A", 14, 50, 0.52, 4.1, 20, 0.030),
+        _tomato("T5", "A", 15, 55, 0.55, 3.75, 21, 0.029),
         # class B: older, 24-26 nodes, larger leaves, trusses with fruit
-        _tomato("T6", "B", 16, 85, 0.50, 3.4, 24, 0.030, truss_p=0.5),
-        _tomato("T7", "B", 17, 85, 0.55, 3.5, 24, 0.029, truss_p=0.5),
-        _tomato("T8", "B", 18, 88, 0.52, 3.4, 25, 0.028, truss_p=0.6),
-        _tomato("T9", "B", 19, 88, 0.58, 3.4, 25, 0.030, truss_p=0.6),
-        _tomato("T10", "B", 20, 90, 0.60, 3.5, 26, 0.028, truss_p=0.5),
+        _tomato("T6", "B", 16, 85, 0.50, 3.9, 24, 0.030, truss_p=0.5),
+        _tomato("T7", "B", 17, 85, 0.55, 4.0, 24, 0.029, truss_p=0.5),
+        _tomato("T8", "B", 18, 88, 0.52, 3.9, 25, 0.028, truss_p=0.6),
+        _tomato("T9", "B", 19, 88, 0.58, 3.9, 25, 0.030, truss_p=0.6),
+        _tomato("T10", "B", 20, 90, 0.60, 4.0, 26, 0.028, truss_p=0.5),
         # peppers (S2)
         _pepper("P1", 21, 70, 0.45, 1.6),
         _pepper("P2", 22, 80, 0.50, 1.7),
