@@ -128,3 +128,24 @@ def test_gymnasium_env_api(make_cycle):
         assert 0.0 <= reward <= 1.0
         steps += 1
     assert steps == 9 and info["recon_ratio"] > 0
+
+
+def test_incremental_labels_equal_direct_computation(make_cycle):
+    from sslnbv.geometry.metrics import information_gain, new_points
+
+    cycle = make_cycle(4)
+    state = cycle.reset(1)
+    for view in (12, 30, 7):
+        for v in np.flatnonzero(~state.visited):  # fill the caches before the fusion
+            cycle.candidate_ig(int(v)), cycle.coverage_gain(int(v))
+        state = cycle.step(view)
+        for v in (0, 5, 20):  # re-check after the fusion, against brute force
+            if state.visited[v]:
+                continue
+            cloud = cycle.capture(v)
+            assert cycle.candidate_ig(v) == information_gain(cloud, state.accumulated, 0.003)
+            fresh = new_points(cloud, state.accumulated, 0.003)
+            covered = reconstruction_ratio(cycle.ground_truth, state.accumulated, 0.003)
+            with_view = reconstruction_ratio(cycle.ground_truth,
+                                             np.vstack([state.accumulated, fresh]), 0.003)
+            assert cycle.coverage_gain(v) == pytest.approx(with_view - covered, abs=1e-12)

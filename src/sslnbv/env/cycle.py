@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sslnbv.geometry.camera import CameraIntrinsics
-from sslnbv.geometry.metrics import information_gain, intersection_mask, new_points
+from sslnbv.geometry.metrics import intersection_mask
 from sslnbv.geometry.pose import Pose
 from sslnbv.world.sources import ViewSource
 
@@ -117,13 +117,15 @@ class ReconstructionCycle:
         self._acc_tree: cKDTree | None = None
         self._covered = None if self.ground_truth is None else np.zeros(
             len(self.ground_truth), dtype=bool)
+        self._novel: dict[int, np.ndarray] = {}
+        self._gt_pairs: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def step(self, view: int) -> CycleState:
         """Move to ``view``: capture P^c (step 3), measure its IG by Eq. 2 (step 4), fuse it
         into P^a and mark it in V (step 6), and update R."""
         self._check_view(view)
         cloud = self.capture(view)
-        fresh = new_points(cloud, self._acc_reference(), self.delta_m)
+        fresh = cloud[self.novel_mask(view)]
         s = self.state
         s.ig.append(float(len(fresh) / len(cloud)) if len(cloud) else 0.0)
         s.accumulated = np.vstack([s.accumulated, fresh])
@@ -131,12 +133,36 @@ class ReconstructionCycle:
         s.history.append(view)
         s.observations.append(Observation(view, self.candidates[view], cloud))
         self._acc_tree = None  # P^a changed: rebuild lazily
+        del self._novel[view]
+        if len(fresh):
+            self._update_novel(fresh)
         if self._covered is not None and len(fresh):
             self._covered |= intersection_mask(self.ground_truth, fresh, self.delta_m)
             # ^ R only grows through P^n: points of P^c already in P^a add no coverage.
         if self._covered is not None:
             s.recon_ratio.append(float(self._covered.mean()))
         return s
+
+    def novel_mask(self, view: int) -> np.ndarray:
+        """Which points of P^c at ``view`` are new against the current P^a (Eq. 2).
+
+        Kept per candidate and updated with each fused P^n only: a point is within delta
+        of P^a_t ∪ P^n_{t+1} iff it is within delta of either, so the oracles and PC-NBV's
+        labels never query the whole, growing P^a again. Read-only for callers.
+        """
+        if view not in self._novel:
+            self._novel[view] = ~intersection_mask(self.capture(view), self._acc_reference(),
+                                                   self.delta_m)
+        return self._novel[view]
+
+    def _update_novel(self, fresh: np.ndarray) -> None:
+        if not self._novel:
+            return
+        tree = cKDTree(fresh)
+        for view, mask in self._novel.items():
+            still = np.flatnonzero(mask)
+            if len(still):
+                mask[still] = ~intersection_mask(self.capture(view)[still], tree, self.delta_m)
 
     def capture(self, view: int) -> np.ndarray:
         """P^c at ``view`` without fusing it; a failing capture counts as an empty view."""
@@ -149,18 +175,29 @@ class ReconstructionCycle:
     # -- labels for the oracles and for PC-NBV's strong supervision ---------------------
     def candidate_ig(self, view: int) -> float:
         """True Eq. (2) IG of ``view`` against the current P^a (captures, does not fuse)."""
-        return information_gain(self.capture(view), self._acc_reference(), self.delta_m)
+        mask = self.novel_mask(view)
+        return float(np.count_nonzero(mask) / len(mask)) if len(mask) else 0.0
 
     def coverage_gain(self, view: int) -> float:
         """Share of P^o that ``view`` would add to R (the Oracle's criterion)."""
         if self._covered is None:
             raise ValueError("coverage needs a ground truth; this source has none")
-        fresh = new_points(self.capture(view), self._acc_reference(), self.delta_m)
-        if len(fresh) == 0:
-            return 0.0
-        open_gt = np.flatnonzero(~self._covered)
-        gained = intersection_mask(self.ground_truth[open_gt], fresh, self.delta_m)
-        return float(np.count_nonzero(gained) / len(self.ground_truth))
+        point, gt = self._ground_truth_pairs(view)
+        reached = gt[self.novel_mask(view)[point]]
+        return float(np.unique(reached[~self._covered[reached]]).size / len(self._covered))
+
+    def _ground_truth_pairs(self, view: int) -> tuple[np.ndarray, np.ndarray]:
+        """(point index, P^o index) of every pair within delta: computed once per view."""
+        if view not in self._gt_pairs:
+            cloud = self.capture(view)
+            if len(cloud) == 0:
+                self._gt_pairs[view] = (np.zeros(0, int), np.zeros(0, int))
+            else:
+                pairs = cKDTree(cloud).sparse_distance_matrix(
+                    self._gt_tree, self.delta_m * (1 + 1e-9), output_type="ndarray")
+                keep = pairs["v"] <= self.delta_m  # the same inclusive test as Eq. 2
+                self._gt_pairs[view] = (pairs["i"][keep], pairs["j"][keep])
+        return self._gt_pairs[view]
 
     def _acc_reference(self) -> cKDTree | np.ndarray:
         if self._acc_tree is None and len(self.state.accumulated):
