@@ -1,0 +1,23 @@
+"""SSL-NBV on the real simulated environment: the weakly supervised loss falls."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import torch
+
+from sslnbv.env.factory import CycleFactory
+from sslnbv.learning.config import ssl_config
+from sslnbv.learning.online import train_sslnbv
+
+
+def test_tiny_online_run_loss_falls(tmp_path, small_s1):
+    factory = CycleFactory(small_s1, ("toy",))
+    cfg = ssl_config("tiny", iterations=120)
+    train_sslnbv(cfg, factory, tmp_path, rng_seed=0, device=torch.device("cpu"))
+    with open(tmp_path / "metrics.csv") as f:
+        losses = [float(r["loss"]) for r in csv.DictReader(f) if r["loss"]]
+    quarter = len(losses) // 4
+    assert len(losses) > 100
+    assert np.mean(losses[-quarter:]) < 0.8 * np.mean(losses[:quarter])
