@@ -39,6 +39,16 @@ def pick_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
+def flush_denormals() -> None:
+    """Treat subnormal floats as zero on the CPU (process-wide).
+
+    After some hundred updates Adam's second moments and many gradients fall into the
+    subnormal range, and x86 arithmetic on them is slow: a `fast` training step measured
+    2.4 s with subnormals and 0.65 s without. The values involved are below 1e-38.
+    """
+    torch.set_flush_denormal(True)
+
+
 def sample_points(cloud: np.ndarray, n_points: int, rng: np.random.Generator) -> np.ndarray:
     """Resize a cloud to exactly ``n_points`` by random choice (section 2.2.3).
 

@@ -27,7 +27,13 @@ from sslnbv.learning.checkpoint import (
     save_checkpoint,
 )
 from sslnbv.learning.config import OfflineConfig
-from sslnbv.learning.network import PCNBVNet, build_network, pick_device, sample_points
+from sslnbv.learning.network import (
+    PCNBVNet,
+    build_network,
+    flush_denormals,
+    pick_device,
+    sample_points,
+)
 from sslnbv.learning.online import (
     EnvFactory,
     MetricsLog,
@@ -62,6 +68,7 @@ def train_pcnbv(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = device or pick_device()
+    flush_denormals()
     run = _resume(cfg, out_dir, device) if resume else _start(
         cfg, env_factory, rng_seed, init_checkpoint, device)
     metrics = MetricsLog(out_dir / "metrics.csv", METRIC_COLUMNS,

@@ -37,6 +37,7 @@ from sslnbv.learning.losses import weak_loss, weak_target
 from sslnbv.learning.network import (
     PCNBVNet,
     build_network,
+    flush_denormals,
     pick_device,
     predict_ig,
     sample_points,
@@ -97,6 +98,7 @@ def train_sslnbv(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = device or pick_device()
+    flush_denormals()
     run = _resume(cfg, env_factory, out_dir, device) if resume else _start(
         cfg, env_factory, rng_seed, init_checkpoint, device)
     metrics = MetricsLog(out_dir / "metrics.csv", METRIC_COLUMNS,
