@@ -28,7 +28,6 @@ from sslnbv.learning.checkpoint import (
 )
 from sslnbv.learning.config import OfflineConfig
 from sslnbv.learning.network import (
-    PCNBVNet,
     build_network,
     flush_denormals,
     pick_device,
@@ -38,6 +37,7 @@ from sslnbv.learning.online import (
     EnvFactory,
     MetricsLog,
     Progress,
+    TrainingRun,
     evaluate_cycles,
     make_optimizer,
     make_rngs,
@@ -140,15 +140,9 @@ def train_epoch(run: _Run, cfg: OfflineConfig, device: torch.device) -> float:
 
 
 @dataclass
-class _Run:
-    net: PCNBVNet
-    optimizer: torch.optim.Adam
-    scheduler: torch.optim.lr_scheduler.StepLR | None
-    buffer: ReplayBuffer
-    rngs: dict[str, np.random.Generator]
-    torch_gen: torch.Generator
-    rng_seed: int
-    val_seed: int
+class _Run(TrainingRun):
+    """An offline run: collection progress, then epochs."""
+
     samples: int = 0
     next_checkpoint: int = 0
     epoch: int = 0

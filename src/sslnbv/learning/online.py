@@ -230,8 +230,8 @@ class MetricsLog:
 
 # -- run state: start, resume, checkpoint ---------------------------------------------------
 @dataclass
-class _Run:
-    """Everything a run needs to continue exactly where it stopped."""
+class TrainingRun:
+    """What every trainer's run holds: network, optimiser, data and generators."""
 
     net: PCNBVNet
     optimizer: torch.optim.Adam
@@ -241,6 +241,12 @@ class _Run:
     torch_gen: torch.Generator
     rng_seed: int
     val_seed: int
+
+
+@dataclass
+class _Run(TrainingRun):
+    """Everything an online run needs to continue exactly where it stopped."""
+
     cycle: ReconstructionCycle
     state: CycleState
     cycle_seed: int
