@@ -21,3 +21,16 @@ def test_tiny_online_run_loss_falls(tmp_path, small_s1):
     quarter = len(losses) // 4
     assert len(losses) > 100
     assert np.mean(losses[-quarter:]) < 0.8 * np.mean(losses[:quarter])
+
+
+def test_denormal_flushing_does_not_leak_into_scipy():
+    # With flush-to-zero left on, cKDTree segfaults on a degenerate cloud (a line).
+    from sslnbv.geometry.cloud import statistical_outlier_removal
+    from sslnbv.learning.network import build_network, predict_ig
+
+    cfg = ssl_config("tiny").network
+    net = build_network(cfg, 33, torch.device("cpu"), torch.Generator().manual_seed(0))
+    predict_ig(net, np.zeros((cfg.n_points, 3), np.float32), np.zeros(33, bool),
+               torch.device("cpu"))
+    line = np.c_[0.01 * np.arange(50), np.zeros(50), np.zeros(50)]
+    assert len(statistical_outlier_removal(np.r_[line, [[5.0, 5.0, 5.0]]], 5, 1.0)) == 50

@@ -23,6 +23,8 @@ matmul over all points.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TypeVar, cast
 
 import numpy as np
@@ -39,14 +41,21 @@ def pick_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
-def flush_denormals() -> None:
-    """Treat subnormal floats as zero on the CPU (process-wide).
+@contextmanager
+def flushed_denormals() -> Iterator[None]:
+    """Treat subnormal floats as zero inside the block (torch's CPU math).
 
     After some hundred updates Adam's second moments and many gradients fall into the
     subnormal range, and x86 arithmetic on them is slow: a `fast` training step measured
-    2.4 s with subnormals and 0.65 s without. The values involved are below 1e-38.
+    2.4 s with subnormals and 0.65 s without (values below 1e-38 are affected). Scoped, not
+    global: with flush-to-zero on, SciPy's cKDTree segfaults on degenerate clouds (points
+    on a line), so the flag is cleared again on exit.
     """
     torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
 
 
 def sample_points(cloud: np.ndarray, n_points: int, rng: np.random.Generator) -> np.ndarray:
@@ -280,6 +289,7 @@ def predict_ig(net: PCNBVNet, points: np.ndarray, visited: np.ndarray,
     net.eval()
     p = torch.as_tensor(points, dtype=torch.float32, device=device).unsqueeze(0)
     v = torch.as_tensor(visited, dtype=torch.float32, device=device).unsqueeze(0)
-    out = net(p, v)[0].float().cpu().numpy()
+    with flushed_denormals():
+        out = net(p, v)[0].float().cpu().numpy()
     net.train(was_training)
     return out

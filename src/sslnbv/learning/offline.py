@@ -29,7 +29,6 @@ from sslnbv.learning.checkpoint import (
 from sslnbv.learning.config import OfflineConfig
 from sslnbv.learning.network import (
     build_network,
-    flush_denormals,
     pick_device,
     sample_points,
 )
@@ -68,7 +67,6 @@ def train_pcnbv(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = device or pick_device()
-    flush_denormals()
     run = _resume(cfg, out_dir, device) if resume else _start(
         cfg, env_factory, rng_seed, init_checkpoint, device)
     metrics = MetricsLog(out_dir / "metrics.csv", METRIC_COLUMNS,

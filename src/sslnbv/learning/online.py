@@ -37,7 +37,7 @@ from sslnbv.learning.losses import weak_loss, weak_target
 from sslnbv.learning.network import (
     PCNBVNet,
     build_network,
-    flush_denormals,
+    flushed_denormals,
     pick_device,
     predict_ig,
     sample_points,
@@ -98,7 +98,6 @@ def train_sslnbv(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = device or pick_device()
-    flush_denormals()
     run = _resume(cfg, env_factory, out_dir, device) if resume else _start(
         cfg, env_factory, rng_seed, init_checkpoint, device)
     metrics = MetricsLog(out_dir / "metrics.csv", METRIC_COLUMNS,
@@ -166,12 +165,13 @@ def optimisation_step(net: PCNBVNet, optimizer: torch.optim.Optimizer,
                       batch: ReplayBatch, weak: bool) -> float:
     """One Adam update on ``batch`` with L^w (Eqs. 4-5) or L^s (Eq. 3); returns the loss."""
     net.train()
-    pred = net(batch.points, batch.view_state)
-    # L^s is L^w with every a_i = 1; strong batches carry an all-ones mask.
-    loss = weak_loss(pred, batch.target, batch.mask if weak else torch.ones_like(pred))
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    optimizer.step()
+    with flushed_denormals():
+        pred = net(batch.points, batch.view_state)
+        # L^s is L^w with every a_i = 1; strong batches carry an all-ones mask.
+        loss = weak_loss(pred, batch.target, batch.mask if weak else torch.ones_like(pred))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
     if scheduler is not None:
         scheduler.step()
     return float(loss.detach())

@@ -18,7 +18,7 @@ import torch
 from sslnbv.env import CycleState, ReconstructionCycle
 from sslnbv.learning.checkpoint import load_checkpoint, network_from_checkpoint
 from sslnbv.learning.exploration import argmax_unvisited
-from sslnbv.learning.network import flush_denormals, pick_device, predict_ig, sample_points
+from sslnbv.learning.network import pick_device, predict_ig, sample_points
 from sslnbv.planners.base import Planner, register_planner
 
 
@@ -41,7 +41,6 @@ class LearnedPlanner(Planner):
             raise ValueError("a learned planner needs a checkpoint: pass checkpoint=PATH "
                              "(train one with the SSL-NBV or PC-NBV trainer)")
         self.device = device or pick_device()
-        flush_denormals()
         ckpt = load_checkpoint(checkpoint, map_location=self.device)
         self.method = str(ckpt["method"])
         self.net = network_from_checkpoint(ckpt, self.device).eval()
