@@ -55,3 +55,12 @@ def test_calibration_targets_on_known_curves():
     assert t["B_harder_than_A"]
     classes["A"]["oracle"] = figs(6, 0.98, 0.85)
     assert not targets(classes)["A"]["oracle_3_views_sooner"]
+
+
+def test_runs_csv_round_trip_for_paired_comparisons(tmp_path):
+    from sslnbv.evaluation.harness import CycleRecord, Episode, read_runs_csv, write_runs_csv
+
+    records = [CycleRecord(Episode(1, r, "T3", "p", 0, r), [0, 5], [1.0, 0.4], [0.3, 0.5 + r / 10],
+                           [0.01]) for r in range(2)]
+    write_runs_csv(tmp_path / "runs.csv", records)
+    assert read_runs_csv(tmp_path / "runs.csv") == {(1, 0): [0.3, 0.5], (1, 1): [0.3, 0.6]}

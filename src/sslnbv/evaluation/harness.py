@@ -13,7 +13,7 @@ import os
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -185,10 +185,3 @@ def read_runs_csv(path: Path) -> dict[tuple[int, int], list[float]]:
             curves.setdefault((int(row["fold"]), int(row["rep"])), []).append(
                 float(row["recon_ratio"]))
     return curves
-
-
-def episode_dict(e: Episode) -> dict:
-    d = asdict(e)
-    if isinstance(e.placement, Placement):
-        d["placement"] = e.placement.label()
-    return d

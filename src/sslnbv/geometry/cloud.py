@@ -61,12 +61,6 @@ def range_filter(
     return p[(d >= min_m) & (d <= max_m)]
 
 
-def crop_box(points: np.ndarray, lo_m: np.ndarray, hi_m: np.ndarray) -> np.ndarray:
-    """Keep points inside the axis-aligned box ``[lo_m, hi_m]``."""
-    p = as_cloud(points)
-    return p[np.all((p >= lo_m) & (p <= hi_m), axis=1)]
-
-
 def statistical_outlier_removal(
     points: np.ndarray, n_neighbors: int = 20, std_ratio: float = 2.0
 ) -> np.ndarray:
