@@ -69,7 +69,31 @@ def test_fast_dense_edgeconv_equals_the_literal_one(preset):
 def test_knn_excludes_the_point_itself():
     x = torch.tensor([[[0.0], [1.0], [3.0], [7.0]]])
     idx = knn_indices(x, 2)
-    assert idx[0].tolist() == [[1, 2], [0, 2], [1, 0], [2, 1]]
+    assert [sorted(row) for row in idx[0].tolist()] == [[1, 2], [0, 2], [0, 1], [1, 2]]
+    # a duplicate of a point is its neighbour, the point itself never is
+    dup = knn_indices(torch.tensor([[[0.0], [0.0], [5.0]]]), 1)[0, :, 0].tolist()
+    assert dup[:2] == [1, 0]
+
+
+def test_knn_matches_a_brute_force_choice():
+    x = torch.randn(2, 64, 5, generator=torch.Generator().manual_seed(3))
+    idx = knn_indices(x, 6)
+    d = ((x[:, :, None] - x[:, None]) ** 2).sum(-1) + torch.eye(64) * 1e9
+    expected = d.argsort(dim=-1)[..., :6]
+    assert torch.equal(idx.sort(dim=-1).values, expected.sort(dim=-1).values)
+
+
+def test_attention_on_shared_columns_equals_attention_on_tiled_input():
+    net, _ = _net("tiny", m=7)
+    att = net.attention
+    with torch.no_grad():
+        att.gamma.fill_(0.7)  # trained nets have gamma != 0
+    gen = torch.Generator().manual_seed(4)
+    per_point, shared = torch.randn(2, 32, 40, generator=gen), torch.randn(2, 1, 47, generator=gen)
+    x = torch.cat([per_point, shared.expand(-1, 32, -1)], dim=-1)
+    f, g, h = (torch.relu(conv(x)) for conv in (att.f, att.g, att.h))
+    literal = 0.7 * torch.softmax(g @ f.transpose(1, 2), dim=-1) @ h + x
+    torch.testing.assert_close(att(per_point, shared), literal, rtol=1e-5, atol=1e-5)
 
 
 def test_output_ignores_point_order_and_depends_on_view_state():
