@@ -39,7 +39,8 @@ class VoxelNBVConfig:
 
     The workspace and the ray image are ours: the authors' grid was 1 x 1 x 1.3 m; ours
     covers the S1 plant placements (a 0.5 m plant offset by up to +-0.1 m) and keeps the
-    33-candidate scoring under 0.5 s on two CPU cores (``sslnbv bench``, key ``ig_prediction_voxel_s``).
+    33-candidate scoring under 0.5 s on two CPU cores (``sslnbv bench``,
+    ``ig_prediction_voxel_s``).
     """
 
     voxel_size_m: float = 0.003
