@@ -3,6 +3,7 @@ reference, the map update and the planner on a fake cycle."""
 
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -20,6 +21,7 @@ from sslnbv.planners.voxel import (
     candidate_rays,
     scan_rays,
 )
+from sslnbv.planners.voxel_kernels import surface_region
 
 BACKENDS = ("reference", "numba", "torch")
 SMALL = dict(voxel_size_m=0.01, workspace_lo_m=(-0.2, -0.2, -0.2),
@@ -54,7 +56,7 @@ def one_ray_grid(probs: list[float]) -> tuple[OccupancyGrid, np.ndarray, np.ndar
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_transmittance_entropy_gain_matches_hand_computation(backend: str) -> None:
     grid, origins, dirs = one_ray_grid([0.1, 0.3, 0.9, 0.4])
-    config = VoxelNBVConfig(near_m=1.0, far_m=4.0, samples_per_ray=4)
+    config = VoxelNBVConfig(near_m=1.0, far_m=4.0, samples_per_ray=4, gain_region="grid")
     # opacity is a step at p = 0.51: the 0.9 voxel is seen, the one behind it is not.
     expected = entropy(0.1) + entropy(0.3) + entropy(0.9)
     got = gains_of(backend, grid, origins, dirs, config)
@@ -67,9 +69,9 @@ def test_occlusion_aware_and_unobserved_gains_match_hand_computation(backend: st
     p_vis = [1.0, 0.5, 0.5 * 0.7, 0.5 * 0.7 * 0.1]
     h = [entropy(p) for p in (0.5, 0.3, 0.9, 0.4)]
     occlusion = VoxelNBVConfig.classic("occlusion_aware", near_m=1.0, far_m=4.0,
-                                       samples_per_ray=4)
+                                       samples_per_ray=4, gain_region="grid")
     unobserved = VoxelNBVConfig.classic("unobserved", near_m=1.0, far_m=4.0,
-                                        samples_per_ray=4)
+                                        samples_per_ray=4, gain_region="grid")
     got_o = gains_of(backend, grid, origins, dirs, occlusion)
     got_u = gains_of(backend, grid, origins, dirs, unobserved)
     assert got_o == pytest.approx([np.dot(p_vis, h)], rel=1e-6)
@@ -79,10 +81,33 @@ def test_occlusion_aware_and_unobserved_gains_match_hand_computation(backend: st
 
 def test_samples_outside_the_grid_add_nothing() -> None:
     grid, origins, dirs = one_ray_grid([0.1, 0.1])
-    config = VoxelNBVConfig(near_m=1.0, far_m=8.0, samples_per_ray=8)
+    config = VoxelNBVConfig(near_m=1.0, far_m=8.0, samples_per_ray=8, gain_region="grid")
     for backend in BACKENDS:
         got = gains_of(backend, grid, origins, dirs, config)
         assert got == pytest.approx([2 * entropy(0.1)], rel=1e-6), backend
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_surface_region_counts_only_voxels_near_an_occupied_one(backend: str) -> None:
+    probs = [0.1, 0.1, 0.1, 0.3, 0.9, 0.4, 0.1]
+    grid, origins, dirs = one_ray_grid(probs)
+    config = VoxelNBVConfig(near_m=1.0, far_m=7.0, samples_per_ray=7,
+                            surface_margin_voxels=1)
+    # voxels 3, 4, 5 lie within one voxel of the occupied voxel 4; 5 and 6 are hidden
+    got = gains_of(backend, grid, origins, dirs, config)
+    assert got == pytest.approx([entropy(0.3) + entropy(0.9)], rel=1e-6)
+
+
+def test_surface_region_is_a_ball_around_occupied_voxels() -> None:
+    log_odds = np.full((9, 9, 9), -2.0, dtype=np.float32)
+    log_odds[4, 4, 4] = 2.0
+    region = surface_region(log_odds, 2)
+    i, j, k = np.nonzero(region)
+    assert np.all((i - 4) ** 2 + (j - 4) ** 2 + (k - 4) ** 2 <= 4)
+    assert region.sum() == 33  # the lattice points of a radius-2 ball
+    log_odds[0, 0, 0] = 2.0  # a corner: the ball is cut by the grid, not wrapped
+    assert surface_region(log_odds, 1).sum() == 7 + 4
+    assert not surface_region(np.full((3, 3, 3), -1.0, np.float32), 3).any()
 
 
 # --------------------------------------------------------------------------- fast == slow
@@ -106,13 +131,15 @@ def random_scene(rng: np.random.Generator, n_views: int = 6):
     return grid, origins, dirs, config
 
 
+@pytest.mark.parametrize("region", ["grid", "surface"])
 @pytest.mark.parametrize("gain", sorted(GAIN_KINDS))
-def test_numba_and_torch_agree_with_reference(gain: str) -> None:
+def test_numba_and_torch_agree_with_reference(gain: str, region: str) -> None:
     rng = np.random.default_rng(7)
     grid, origins, dirs, config = random_scene(rng)
     config = (VoxelNBVConfig.classic(gain, **SMALL, near_m=0.05, far_m=0.8,
                                      samples_per_ray=48)
               if gain != "transmittance_entropy" else config)
+    config = dataclasses.replace(config, gain_region=region, surface_margin_voxels=1)
     expected = gains_of("reference", grid, origins, dirs, config)
     assert np.all(expected > 0) and np.ptp(expected) > 1e-3 * expected.max()
     for backend in ("numba", "torch"):
@@ -215,6 +242,17 @@ def test_planner_is_registered_skips_visited_and_integrates_once() -> None:
     assert planner.grid.n_scans == 0 and planner.n_integrated == 0
 
 
+def test_variants_are_registered_with_their_gains() -> None:
+    grid = make_planner("voxel-grid", **SMALL)
+    unobserved = make_planner("voxel-unobserved", **SMALL)
+    assert grid.config.gain_region == "grid" and grid.name == "voxel-grid"
+    assert (unobserved.config.gain, unobserved.config.prior) == ("unobserved", 0.5)
+    cycle, state = fake_cycle(grid.config)
+    for planner in (grid, unobserved, make_planner("voxel-occlusion", **SMALL)):
+        planner.reset(cycle, np.random.default_rng(0))
+        assert planner.select(state) in (1, 2)
+
+
 def test_config_rejects_inconsistent_values() -> None:
     with pytest.raises(ValueError, match="unobserved"):
         VoxelNBVConfig(gain="unobserved")  # prior 0.1 is not "unknown": unseen space = 0
@@ -222,6 +260,8 @@ def test_config_rejects_inconsistent_values() -> None:
         VoxelNBVConfig(gain="entropy")
     with pytest.raises(ValueError, match="clamp"):
         VoxelNBVConfig(clamp_log_odds=(-1.0, 3.5))
+    with pytest.raises(ValueError, match="gain_region"):
+        VoxelNBVConfig(gain_region="plant")
     with pytest.raises(ValueError, match="updates_per_scan"):
         VoxelNBVConfig(updates_per_scan=0)
     with pytest.raises(TypeError):

@@ -134,8 +134,9 @@ def collect(
 @command
 def evaluate(
     scenario: str = typer.Option("s1", help=SCENARIO_HELP),
-    planner: str = typer.Option(..., help="random, predefined, oracle, ig-oracle, voxel, "
-                                         "pcnbv or sslnbv."),
+    planner: str = typer.Option(..., help="random, predefined, oracle, ig-oracle, voxel "
+                                         "(also voxel-grid, voxel-occlusion, "
+                                         "voxel-unobserved), pcnbv or sslnbv."),
     checkpoint: Path | None = typer.Option(None, help="Checkpoint of pcnbv / sslnbv."),
     folds: str | None = typer.Option(None, help="Folds to run, e.g. 1,3 (default: all)."),
     reps: int = typer.Option(50, help="Repetitions per fold."),

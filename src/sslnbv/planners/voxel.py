@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -67,6 +68,11 @@ class VoxelNBVConfig:
     """Evenly spaced samples per scoring ray between ``near_m`` and ``far_m``."""
     gain: str = "transmittance_entropy"
     """``"transmittance_entropy"`` (authors), ``"occlusion_aware"`` or ``"unobserved"``."""
+    gain_region: str = "surface"
+    """Voxels whose entropy counts: ``"surface"`` (ours: near an occupied voxel, the plant
+    region) or ``"grid"`` (the authors': every voxel of the workspace)."""
+    surface_margin_voxels: int = 3
+    """Radius of the ``"surface"`` region around occupied voxels (3 voxels = 9 mm)."""
     unknown_range: tuple[float, float] = (0.2, 0.8)
     """Probabilities counted as unknown by the ``"unobserved"`` gain (Isler et al.)."""
     ray_image_width_px: int = 96
@@ -83,6 +89,11 @@ class VoxelNBVConfig:
     def __post_init__(self) -> None:
         if self.gain not in GAIN_KINDS:
             raise ValueError(f"gain must be one of {sorted(GAIN_KINDS)}, got {self.gain!r}")
+        if self.gain_region not in ("surface", "grid"):
+            raise ValueError(f"gain_region must be 'surface' or 'grid', got {self.gain_region!r}")
+        if self.surface_margin_voxels < 0:
+            raise ValueError(f"surface_margin_voxels must be >= 0, got "
+                             f"{self.surface_margin_voxels}")
         if self.backend not in ("auto", "numba", "torch"):
             raise ValueError(f"backend must be auto, numba or torch, got {self.backend!r}")
         if not 0.0 < self.prior < 1.0 or self.voxel_size_m <= 0.0:
@@ -297,8 +308,10 @@ def candidate_gains(grid: OccupancyGrid, origins_m: np.ndarray, directions: np.n
                     config: VoxelNBVConfig, backend: str = "numba",
                     device: str | torch.device | None = None) -> np.ndarray:
     """(c,) information gain in nats of each candidate (rays from :func:`candidate_rays`)."""
+    region = (kernels.surface_region(grid.log_odds, config.surface_margin_voxels)
+              if config.gain_region == "surface" else None)
     args = (grid.log_odds, grid.origin_m, grid.voxel_size_m, origins_m, directions,
-            config.sample_depths_m, GAIN_KINDS[config.gain], *config.unknown_range)
+            config.sample_depths_m, GAIN_KINDS[config.gain], *config.unknown_range, region)
     if backend == "torch":
         return kernels.torch_candidate_gains(*args, device=device or "cpu")
     if backend == "numba":
@@ -359,3 +372,15 @@ class VoxelNBVPlanner(Planner):
                                       self.device)
         self.last_gains = gains
         return int(todo[np.argmax(gains[todo])])
+
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "voxel-grid": {"gain_region": "grid"},
+    "voxel-occlusion": {"gain": "occlusion_aware", "prior": 0.5},
+    "voxel-unobserved": {"gain": "unobserved", "prior": 0.5},
+}
+"""Planner names of other Voxel-NBV gains (CLI ``--planner``): ``voxel-grid`` is the
+authors' gain over the whole workspace, the others are the classic gains of Isler et al.
+(2016) on the same surface region as ``voxel``."""
+for _name, _overrides in VARIANTS.items():
+    register_planner(_name)(partial(VoxelNBVPlanner, **_overrides))

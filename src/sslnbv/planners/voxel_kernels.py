@@ -10,7 +10,9 @@ Three implementations of the same gain, selected by :mod:`sslnbv.planners.voxel`
 
 All three sample every ray at the same depths, look up the voxel that contains each
 sample (nearest voxel, no interpolation), and treat samples outside the grid as empty
-space that carries no gain and blocks nothing.
+space that carries no gain and blocks nothing. An optional ``region`` (a uint8 grid, see
+:func:`surface_region`) limits the voxels whose entropy counts; every voxel still
+occludes.
 
 Gain kinds (integer codes shared by the kernels)
 ------------------------------------------------
@@ -64,9 +66,11 @@ def _entropy_nats(p: np.ndarray) -> np.ndarray:
 
 
 def _one_ray_gain(
-    probs: np.ndarray, gain_kind: int, unknown_lo: float, unknown_hi: float
+    probs: np.ndarray, counted: np.ndarray, gain_kind: int, unknown_lo: float,
+    unknown_hi: float,
 ) -> float:
-    """Gain of one ray from the occupancy probabilities of its in-grid samples, in order."""
+    """Gain of one ray from the occupancy probabilities of its in-grid samples, in order;
+    ``counted`` (bool, same shape) marks the samples whose entropy counts."""
     if gain_kind == GAIN_TRANSMITTANCE_ENTROPY:
         arg = np.clip(OPACITY_SHARPNESS * (probs - OPACITY_THRESHOLD), -_SIGMOID_CLIP,
                       _SIGMOID_CLIP)
@@ -77,7 +81,7 @@ def _one_ray_gain(
     weight = _entropy_nats(probs)
     if gain_kind == GAIN_UNOBSERVED:
         weight = np.where((probs >= unknown_lo) & (probs <= unknown_hi), weight, 0.0)
-    return float(np.sum(transmittance * weight))
+    return float(np.sum(transmittance * np.where(counted, weight, 0.0)))
 
 
 def reference_candidate_gains(
@@ -90,6 +94,7 @@ def reference_candidate_gains(
     gain_kind: int = GAIN_TRANSMITTANCE_ENTROPY,
     unknown_lo: float = 0.2,
     unknown_hi: float = 0.8,
+    region: np.ndarray | None = None,
 ) -> np.ndarray:
     """Information gain of each candidate view, one ray and one sample at a time.
 
@@ -112,6 +117,8 @@ def reference_candidate_gains(
         One of the ``GAIN_*`` codes.
     unknown_lo, unknown_hi : float
         Probability range of "unknown" voxels, used by ``GAIN_UNOBSERVED`` only.
+    region : (nx, ny, nz) uint8, optional
+        Non-zero where a voxel's entropy counts (default: everywhere).
 
     Returns
     -------
@@ -129,7 +136,8 @@ def reference_candidate_gains(
                 continue
             ix, iy, iz = index[inside].T
             probs = 1.0 / (1.0 + np.exp(-log_odds[ix, iy, iz].astype(np.float64)))
-            gains[c] += _one_ray_gain(probs, gain_kind, unknown_lo, unknown_hi)
+            counted = np.ones(len(ix), bool) if region is None else region[ix, iy, iz] > 0
+            gains[c] += _one_ray_gain(probs, counted, gain_kind, unknown_lo, unknown_hi)
     return gains
 
 
@@ -183,7 +191,8 @@ def _slab_interval(
 def _ray_gain(
     log_odds: np.ndarray, lo: np.ndarray, hi: np.ndarray, voxel_size_m: float,
     origin: np.ndarray, direction: np.ndarray, depths_m: np.ndarray, depth_step_m: float,
-    gain_kind: int, unknown_lo: float, unknown_hi: float,
+    gain_kind: int, unknown_lo: float, unknown_hi: float, region: np.ndarray,
+    use_region: bool,
 ) -> float:
     """Gain of one ray; only the samples inside the grid's box are visited."""
     t_enter, t_exit = _slab_interval(origin, direction, lo, hi)
@@ -210,7 +219,8 @@ def _ray_gain(
         if value != last_value:
             last_value = value
             weight, transmit = _sample_terms(value, gain_kind, unknown_lo, unknown_hi)
-        total += transmittance * weight
+        if not use_region or region[ix, iy, iz]:
+            total += transmittance * weight
         transmittance *= transmit
         if transmittance < _MIN_TRANSMITTANCE:
             break
@@ -222,6 +232,7 @@ def _numba_ray_gains(
     log_odds: np.ndarray, lo: np.ndarray, hi: np.ndarray, voxel_size_m: float,
     ray_origins_m: np.ndarray, ray_directions: np.ndarray, depths_m: np.ndarray,
     depth_step_m: float, gain_kind: int, unknown_lo: float, unknown_hi: float,
+    region: np.ndarray, use_region: bool,
 ) -> np.ndarray:
     """(c, r) gain of every ray of every candidate."""
     n_cand, n_rays = ray_directions.shape[0], ray_directions.shape[1]
@@ -230,7 +241,7 @@ def _numba_ray_gains(
         c, r = flat // n_rays, flat % n_rays
         out[c, r] = _ray_gain(log_odds, lo, hi, voxel_size_m, ray_origins_m[c],
                               ray_directions[c, r], depths_m, depth_step_m,
-                              gain_kind, unknown_lo, unknown_hi)
+                              gain_kind, unknown_lo, unknown_hi, region, use_region)
     return out
 
 
@@ -254,18 +265,25 @@ def numba_candidate_gains(
     gain_kind: int = GAIN_TRANSMITTANCE_ENTROPY,
     unknown_lo: float = 0.2,
     unknown_hi: float = 0.8,
+    region: np.ndarray | None = None,
 ) -> np.ndarray:
     """Same as :func:`reference_candidate_gains`, compiled for the CPU (numba)."""
     lo = np.asarray(grid_origin_m, dtype=np.float64)
     hi = lo + np.array(log_odds.shape) * voxel_size_m
+    use_region = region is not None
+    region = np.ascontiguousarray(region, dtype=np.uint8) if use_region else _NO_REGION
     per_ray = _numba_ray_gains(
         log_odds, lo, hi, float(voxel_size_m),
         np.ascontiguousarray(ray_origins_m, dtype=np.float64),
         np.ascontiguousarray(ray_directions, dtype=np.float64),
         np.ascontiguousarray(sample_depths_m, dtype=np.float64),
         _uniform_step(sample_depths_m), int(gain_kind), float(unknown_lo), float(unknown_hi),
+        region, use_region,
     )
     return per_ray.sum(axis=1)
+
+
+_NO_REGION = np.ones((1, 1, 1), dtype=np.uint8)  # a typed stand-in the kernel never reads
 
 
 # --------------------------------------------------------------------------- torch
@@ -281,6 +299,7 @@ def torch_candidate_gains(
     gain_kind: int = GAIN_TRANSMITTANCE_ENTROPY,
     unknown_lo: float = 0.2,
     unknown_hi: float = 0.8,
+    region: np.ndarray | None = None,
     device: str | torch.device = "cpu",
     max_samples_per_chunk: int = 1 << 22,
 ) -> np.ndarray:
@@ -295,6 +314,8 @@ def torch_candidate_gains(
     grid = torch.as_tensor(log_odds, device=dev).to(torch.float64)
     shape = torch.tensor(grid.shape, device=dev)
     flat_grid = grid.reshape(-1)
+    flat_region = (None if region is None else
+                   torch.as_tensor(np.asarray(region), device=dev).reshape(-1) > 0)
     lo = torch.as_tensor(np.asarray(grid_origin_m, dtype=np.float64), device=dev)
     depths = torch.as_tensor(np.asarray(sample_depths_m, dtype=np.float64), device=dev)
     origins = torch.as_tensor(np.asarray(ray_origins_m, dtype=np.float64), device=dev)
@@ -312,17 +333,19 @@ def torch_candidate_gains(
         inside = ((index >= 0) & (index < shape)).all(dim=-1)  # (r, s)
         index = torch.where(inside[..., None], index, torch.zeros_like(index))
         flat = (index[..., 0] * shape[1] + index[..., 1]) * shape[2] + index[..., 2]
-        per_ray = _torch_rays_gain(flat_grid[flat], inside, gain_kind, unknown_lo,
+        counted = inside if flat_region is None else inside & flat_region[flat]
+        per_ray = _torch_rays_gain(flat_grid[flat], inside, counted, gain_kind, unknown_lo,
                                    unknown_hi)
         gains.index_add_(0, owner[part], per_ray)
     return gains.cpu().numpy()
 
 
 def _torch_rays_gain(
-    values: torch.Tensor, inside: torch.Tensor, gain_kind: int, unknown_lo: float,
-    unknown_hi: float,
+    values: torch.Tensor, inside: torch.Tensor, counted: torch.Tensor, gain_kind: int,
+    unknown_lo: float, unknown_hi: float,
 ) -> torch.Tensor:
-    """(r,) gain of each ray of a batch from the (r, s) log-odds of its samples."""
+    """(r,) gain of each ray of a batch from the (r, s) log-odds of its samples;
+    ``counted`` marks the in-grid samples whose entropy counts."""
     import torch
 
     probs = torch.sigmoid(values)
@@ -336,13 +359,42 @@ def _torch_rays_gain(
         transmit = 1.0 - probs
         if gain_kind == GAIN_UNOBSERVED:
             weight = torch.where((probs >= unknown_lo) & (probs <= unknown_hi), weight, 0.0)
-    # Outside the grid: no gain, no occlusion.
-    weight = torch.where(inside, weight, 0.0)
+    # Outside the grid: no gain, no occlusion; outside the region: no gain.
+    weight = torch.where(counted, weight, 0.0)
     transmit = torch.where(inside, transmit, 1.0)
     transmittance = torch.cumprod(transmit, dim=1)
     transmittance = torch.cat([torch.ones_like(transmittance[:, :1]),
                                transmittance[:, :-1]], dim=1)
     return (transmittance * weight).sum(dim=1)
+
+
+# --------------------------------------------------------------------------- gain region
+
+
+def surface_region(log_odds: np.ndarray, radius_voxels: int) -> np.ndarray:
+    """(nx, ny, nz) uint8: 1 within ``radius_voxels`` (Euclidean, in voxels) of a voxel
+    that is occupied (p > 0.5), 0 elsewhere."""
+    r = int(radius_voxels)
+    span = np.arange(-r, r + 1)
+    offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
+    offsets = offsets[(offsets**2).sum(axis=1) <= r * r]
+    occupied = np.argwhere(log_odds > 0.0)
+    region = np.zeros(log_odds.shape, dtype=np.uint8)
+    _mark_offsets(region, occupied, offsets)
+    return region
+
+
+@numba.njit(cache=True)
+def _mark_offsets(region: np.ndarray, centres: np.ndarray, offsets: np.ndarray) -> None:
+    """Set ``region`` to 1 at every ``centre + offset`` inside the grid."""
+    nx, ny, nz = region.shape
+    for n in range(len(centres)):
+        for m in range(len(offsets)):
+            i = centres[n, 0] + offsets[m, 0]
+            j = centres[n, 1] + offsets[m, 1]
+            k = centres[n, 2] + offsets[m, 2]
+            if 0 <= i < nx and 0 <= j < ny and 0 <= k < nz:
+                region[i, j, k] = 1
 
 
 # --------------------------------------------------------------------------- map update
