@@ -60,6 +60,11 @@ def test_scenarios():
     rw = ssl_config(scenario="RW")
     assert (rw.eps_ini, rw.iterations, rw.views_per_cycle) == (1.0, 25_000, 15)
     assert offline_config(scenario="RW").n_samples == 1920
+    # a preset's budget wins over the scenario's sizes, the scenario's protocol stays
+    tiny_s2, tiny = ssl_config("tiny", "S2"), ssl_config("tiny")
+    assert (tiny_s2.iterations, tiny_s2.eps_ini) == (tiny.iterations, 0.2)
+    assert offline_config("tiny", "RW").n_samples == offline_config("tiny").n_samples
+    assert ssl_config("fast", "RW").views_per_cycle == 15
     # explicit overrides win over preset and scenario
     assert ssl_config("tiny", "S2", iterations=7).iterations == 7
 

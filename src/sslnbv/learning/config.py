@@ -173,7 +173,7 @@ SCENARIOS: dict[str, dict[str, dict[str, Any]]] = {
         "RW": {"n_samples": 1920, "views_per_cycle": 15},
     },
 }
-"""Named overrides per experiment (section 2.2.3), applied after the preset."""
+"""Named overrides per experiment (section 2.2.3), applied before the preset."""
 
 
 def apply_overrides(cfg: C, overrides: dict[str, Any]) -> C:
@@ -203,24 +203,26 @@ def apply_overrides(cfg: C, overrides: dict[str, Any]) -> C:
 def _make(kind: str, base: C, preset: str, scenario: str | None, extra: dict[str, Any]) -> C:
     if preset not in PRESETS[kind]:
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS[kind])}")
-    cfg = apply_overrides(base, PRESETS[kind][preset])
+    cfg = base
     if scenario is not None:
         if scenario not in SCENARIOS[kind]:
             raise ValueError(f"unknown scenario {scenario!r}; "
                              f"choose one of {sorted(SCENARIOS[kind])}")
         cfg = apply_overrides(cfg, SCENARIOS[kind][scenario])
-    return apply_overrides(cfg, extra)
+    # The preset comes after the scenario: a budget's sizes (T, F, n) win over the
+    # paper's per-experiment ones, so `tiny` stays tiny on S2 and RW.
+    return apply_overrides(apply_overrides(cfg, PRESETS[kind][preset]), extra)
 
 
 def ssl_config(preset: str = "paper", scenario: str | None = None, **overrides: Any) -> SSLConfig:
-    """The SSL-NBV config: paper defaults, then ``preset``, ``scenario``, ``overrides``."""
+    """The SSL-NBV config: paper defaults, then ``scenario``, ``preset``, ``overrides``."""
     return _make("ssl", SSLConfig(), preset, scenario, overrides)
 
 
 def offline_config(
     preset: str = "paper", scenario: str | None = None, **overrides: Any
 ) -> OfflineConfig:
-    """The PC-NBV offline config: paper defaults, then ``preset``, ``scenario``, overrides."""
+    """The PC-NBV offline config: paper defaults, then ``scenario``, ``preset``, overrides."""
     return _make("offline", OfflineConfig(), preset, scenario, overrides)
 
 
