@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -113,3 +114,22 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
     for planner in ("random", "predefined", "oracle", "sslnbv", "pcnbv"):
         assert f"| {planner} |" in text
     assert (tmp_path / "recon_ratio.png").is_file()
+
+
+def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
+    from sslnbv.evaluation.experiment import run_experiment
+    from sslnbv.learning.train import train_method
+
+    s1 = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
+                 plants=tuple(toy_objs), folds=((toy_objs[0],),))
+    init = train_method("sslnbv", s1, tmp_path / "s1", preset="tiny")["checkpoint"]
+    world = replace(get_scenario("rw"), camera=CameraIntrinsics(160, 120),
+                    plants=tuple(toy_objs), folds=((toy_objs[0],), (toy_objs[1],)))
+    report = run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=Path(init))
+    text = report.read_text()
+    for planner in ("random", "predefined", "oracle", "sslnbv", "pcnbv"):
+        assert f"| {planner} |" in text
+    assert "None" not in text  # a threshold never reached reads "> 15"
+    assert (tmp_path / "rw" / "dataset" / "views.json").is_file()
+    finetuned = tmp_path / "rw" / "fold1"
+    assert {p.name for p in finetuned.iterdir()} == {"sslnbv-finetuned", "pcnbv-finetuned"}

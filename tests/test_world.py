@@ -108,6 +108,23 @@ def test_dataset_replay_equals_the_simulator(tmp_path, toy, toy_gt, small_s1):
     assert runs[0] == runs[1]
 
 
+def test_mesh_file_plants_are_stored_under_their_stem(tmp_path, toy, toy_gt, small_s1):
+    from sslnbv.world.dataset import collect_dataset
+    from sslnbv.world.plants import plant_label
+    from sslnbv.world.sources import DatasetSource
+
+    assert [plant_label(p) for p in ("T3", "toy", "meshes/T3.obj", "a/b/my plant.ply")] == [
+        "T3", "toy", "T3", "my plant"]
+    placement = small_s1.placements()[0]
+    sim = SimulatedSource(toy, small_s1, placement, np.random.default_rng(0), toy_gt)
+    plant = str(tmp_path / "meshes" / "leafy.obj")
+    collect_dataset(tmp_path / "d", small_s1, {(plant, placement.label()): sim})
+    assert (tmp_path / "d" / "leafy" / placement.label() / "view_0.ply").is_file()
+    assert DatasetSource(tmp_path / "d", plant, placement.label(), small_s1).capture(0).size
+    with pytest.raises(ValueError, match="share a name"):
+        collect_dataset(tmp_path / "e", small_s1, {(plant, "a"): sim, ("x/leafy.stl", "a"): sim})
+
+
 def test_depth_image_rays_match_camera_rays(toy, small_s1):
     import open3d as o3d
 

@@ -10,6 +10,7 @@ import numpy as np
 from sslnbv.env.cycle import ReconstructionCycle
 from sslnbv.world.ground_truth import ground_truth_cloud
 from sslnbv.world.mesh import PlantMesh
+from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Scenario
 from sslnbv.world.sources import DatasetSource, SimulatedSource, ViewSource
 
@@ -75,7 +76,7 @@ class CycleFactory:
 
 def dataset_placements(root: Path, plant: str) -> list[str]:
     """The placement directories a dataset holds for ``plant``."""
-    d = Path(root) / plant
+    d = Path(root) / plant_label(plant)
     found = sorted(p.name for p in d.iterdir() if p.is_dir()) if d.is_dir() else []
     if not found:
         raise FileNotFoundError(f"dataset {root} has no captures of plant {plant!r}")

@@ -125,7 +125,8 @@ def _s1_checkpoints(out: Path, b: Budget, seed: int, init: Path | None) -> dict[
     return {m: out / "s1" / "fold1" / m / "checkpoint.pt" for m in ("sslnbv", "pcnbv")}
 
 
-def _finetune(scenario, b, out, seed, base: dict[str, Path], dataset=None) -> dict:
+def _finetune(scenario, b, out, seed, base: dict[str, Path], methods: tuple[str, ...],
+              dataset=None) -> dict:
     trained = {}
     for k in _folds(scenario, b):
         trained[k] = {
@@ -133,13 +134,14 @@ def _finetune(scenario, b, out, seed, base: dict[str, Path], dataset=None) -> di
                             preset=b.preset, seed=seed, init=base[m], dataset=dataset,
                             iterations=b.iterations if m == "sslnbv" else None,
                             samples=b.pcnbv_samples if m == "pcnbv" else None)
-            for m in ("sslnbv", "pcnbv")}
+            for m in methods}
     return trained
 
 
 def _s2(scenario, b, out, seed, workers, init) -> dict:
     base = _s1_checkpoints(out, b, seed, init)
-    trained = _finetune(scenario, b, out, seed, base)
+    # Fig. 9: only SSL-NBV adapts online; PC-NBV would need S2's ground truth.
+    trained = _finetune(scenario, b, out, seed, base, ("sslnbv",))
     learned = {"sslnbv:s1-only": base["sslnbv"], "pcnbv:s1-only": base["pcnbv"],
                "sslnbv:fine-tuned": out / "fold{fold}" / "sslnbv-finetuned" / "checkpoint.pt"}
     return {"summaries": _evaluate_all(scenario, b, out, seed, workers, learned),
@@ -158,7 +160,7 @@ def _rw(scenario, b, out, seed, workers, init) -> dict:
                    for p in scenario.plants for pl in scenario.placements()}
         collect_dataset(dataset, scenario, sources)
     base = _s1_checkpoints(out, b, seed, init)
-    trained = _finetune(scenario, b, out, seed, base, dataset)
+    trained = _finetune(scenario, b, out, seed, base, ("sslnbv", "pcnbv"), dataset)
     learned = {m: out / "fold{fold}" / f"{m}-finetuned" / "checkpoint.pt"
                for m in ("sslnbv", "pcnbv")}
     summaries = _evaluate_all(scenario, b, out, seed, workers, learned, dataset)
@@ -199,8 +201,10 @@ def write_report(out_dir: Path, scenario: Scenario, budget: str, sections: dict)
     lines += ["| planner | views to 0.8 | views to 0.9 | final R | AUC | plan time (s, median) |",
               "|---|---|---|---|---|---|"]
     for s in sections["summaries"]:
-        lines.append(f"| {s.get('label', s['planner'])} | {s['views_to_0.8']} | "
-                     f"{s['views_to_0.9']} | {s['final_recon_ratio']:.3f} | {s['auc']:.3f} | "
+        to = [s[k] if s[k] is not None else f"> {s['views']}" for k in ("views_to_0.8",
+                                                                       "views_to_0.9")]
+        lines.append(f"| {s.get('label', s['planner'])} | {to[0]} | {to[1]} | "
+                     f"{s['final_recon_ratio']:.3f} | {s['auc']:.3f} | "
                      f"{s['plan_time_s_median']:.4f} |")
     lines += ["", "## Training", "", "| fold | method | iterations | annotations | wall time (s) |",
               "|---|---|---|---|---|"]

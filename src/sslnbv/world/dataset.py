@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from sslnbv.geometry.cloud import write_ply
+from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Placement, Scenario, write_views_file
 from sslnbv.world.sources import ViewSource
 
@@ -26,16 +27,22 @@ from sslnbv.world.sources import ViewSource
 def collect_dataset(out_dir: Path, scenario: Scenario,
                     sources: dict[tuple[str, str], ViewSource],
                     on_view: Callable[[], None] | None = None) -> Path:
-    """Write every candidate view of every (plant, placement-label) source to ``out_dir``."""
+    """Write every candidate view of every (plant, placement-label) source to ``out_dir``
+    (a mesh file's plant under its file name's stem, see :func:`plant_label`)."""
     out_dir = Path(out_dir)
+    plants = {p for p, _ in sources}
+    labels = {plant_label(p) for p in plants}
+    if len(labels) < len(plants):
+        raise ValueError(f"two plants share a name in the dataset layout: {sorted(plants)}; "
+                         "give the mesh files different names")
     out_dir.mkdir(parents=True, exist_ok=True)
     write_views_file(out_dir / "views.json", scenario.candidates())
     meta = {"scenario": scenario.name, "delta_m": scenario.delta_m,
             "voxel_size_m": scenario.processing.voxel_size_m, "n_views": scenario.n_views,
-            "plants": sorted({p for p, _ in sources})}
+            "plants": sorted(labels)}
     (out_dir / "dataset.json").write_text(json.dumps(meta, indent=1))
     for (plant, label), source in sources.items():
-        d = out_dir / plant / label
+        d = out_dir / plant_label(plant) / label
         for i in range(len(source.candidates)):
             write_ply(d / f"view_{i}.ply", source.capture(i))
             if on_view is not None:

@@ -237,6 +237,13 @@ def _looks_like_path(s: str) -> bool:
     return Path(s).suffix.lower() in MESH_SUFFIXES or os.sep in s or "/" in s
 
 
+def plant_label(pid_or_path: str) -> str:
+    """The plant's name in file layouts (a dataset's ``DIR/<plant>/``): the built-in id,
+    or a mesh file's stem (``plants/T3.obj`` -> ``T3``)."""
+    key = str(pid_or_path)
+    return Path(key).stem if key not in _SPECS and _looks_like_path(key) else key
+
+
 def load_plant(pid_or_path: str, units: str | None = None) -> PlantMesh:
     """A plant by built-in id (``"T3"``, ``"P1"``, ``"toy"``) or from a mesh file path.
 

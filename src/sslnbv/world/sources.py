@@ -16,6 +16,7 @@ from sslnbv.geometry.cloud import as_cloud, read_ply, voxel_downsample
 from sslnbv.geometry.pose import Pose
 from sslnbv.world.ground_truth import ground_truth_cloud
 from sslnbv.world.mesh import PlantMesh
+from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Placement, Scenario
 from sslnbv.world.sensor import DepthCamera, RaycastScene, place_mesh, place_points
 
@@ -88,7 +89,7 @@ class DatasetSource:
     def __init__(self, root: str | Path, plant: str, placement: str, scenario: Scenario) -> None:
         from sslnbv.world.scenarios import read_views_file
 
-        self.dir = Path(root) / plant / placement
+        self.dir = Path(root) / plant_label(plant) / placement
         if not self.dir.is_dir():
             raise FileNotFoundError(f"dataset has no captures for {plant}/{placement}: {self.dir}")
         self.candidates = read_views_file(Path(root) / "views.json")
