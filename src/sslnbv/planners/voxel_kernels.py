@@ -30,6 +30,7 @@ Entropies are in nats.
 
 from __future__ import annotations
 
+import os
 from typing import TYPE_CHECKING
 
 import numba
@@ -37,6 +38,11 @@ import numpy as np
 
 if TYPE_CHECKING:
     import torch
+
+if not {"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ):
+    # OpenMP first: torch runs on OpenMP too, so the two share one thread pool, and an
+    # old TBB (found on the development machine) is not probed with a warning per run.
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 GAIN_TRANSMITTANCE_ENTROPY = 0
 GAIN_OCCLUSION_AWARE = 1
