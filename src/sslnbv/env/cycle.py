@@ -136,7 +136,7 @@ class ReconstructionCycle:
         del self._novel[view]
         if len(fresh):
             self._update_novel(fresh)
-        if self._covered is not None and len(fresh):
+        if self._covered is not None and self.ground_truth is not None and len(fresh):
             self._covered |= intersection_mask(self.ground_truth, fresh, self.delta_m)
             # ^ R only grows through P^n: points of P^c already in P^a add no coverage.
         if self._covered is not None:

@@ -80,12 +80,17 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
     return write_report(out_dir, scenario, budget, sections)
 
 
-def _train_pair(scenario: Scenario, b: Budget, out: Path, fold: int, seed: int,
-                init: Path | None = None, dataset: Path | None = None) -> dict:
-    common = {"fold": fold, "preset": b.preset, "seed": seed, "dataset": dataset, "init": init}
-    sizes = {"sslnbv": {"iterations": b.iterations}, "pcnbv": {"samples": b.pcnbv_samples}}
-    return {m: train_method(m, scenario, out / f"fold{fold}" / m, **sizes[m], **common)
-            for m in b.methods}
+def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int, seed: int,
+           init: Path | None = None, dataset: Path | None = None) -> dict:
+    """``method`` trained at the budget's size: T iterations (SSL-NBV) or F samples."""
+    return train_method(method, scenario, out_dir, fold=fold, preset=b.preset, seed=seed,
+                        dataset=dataset, init=init,
+                        iterations=b.iterations if method == "sslnbv" else None,
+                        samples=b.pcnbv_samples if method == "pcnbv" else None)
+
+
+def _train_pair(scenario: Scenario, b: Budget, out: Path, fold: int, seed: int) -> dict:
+    return {m: _train(m, scenario, b, out / f"fold{fold}" / m, fold, seed) for m in b.methods}
 
 
 def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int, workers: int | None,
@@ -129,12 +134,8 @@ def _finetune(scenario, b, out, seed, base: dict[str, Path], methods: tuple[str,
               dataset=None) -> dict:
     trained = {}
     for k in _folds(scenario, b):
-        trained[k] = {
-            m: train_method(m, scenario, out / f"fold{k}" / f"{m}-finetuned", fold=k,
-                            preset=b.preset, seed=seed, init=base[m], dataset=dataset,
-                            iterations=b.iterations if m == "sslnbv" else None,
-                            samples=b.pcnbv_samples if m == "pcnbv" else None)
-            for m in methods}
+        trained[k] = {m: _train(m, scenario, b, out / f"fold{k}" / f"{m}-finetuned", k, seed,
+                                init=base[m], dataset=dataset) for m in methods}
     return trained
 
 

@@ -83,7 +83,7 @@ def read_ply(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"point cloud file not found: {path}")
-    pcd = o3d.io.read_point_cloud(str(path))
+    pcd = o3d.io.read_point_cloud(path)
     return as_cloud(np.asarray(pcd.points))
 
 

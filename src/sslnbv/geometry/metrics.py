@@ -6,10 +6,12 @@ All functions take plain (n, 3) arrays; a reference cloud may also be passed as 
 
 from __future__ import annotations
 
+from typing import TypeAlias
+
 import numpy as np
 from scipy.spatial import cKDTree
 
-Reference = np.ndarray | cKDTree
+Reference: TypeAlias = np.ndarray | cKDTree
 
 
 def _tree(reference: Reference) -> cKDTree | None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 from sslnbv.env.factory import CycleFactory
@@ -35,25 +37,26 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     overrides: dict = {"views_per_cycle": scenario.n_views}
     key = scenario.name.upper() if scenario.name.upper() in ("S1", "S2", "RW") else None
     t0 = time.perf_counter()
+    trainer: Callable[..., Path]  # the trainer with its config bound
     if method == "sslnbv":
         if iterations is not None:
             overrides["iterations"] = iterations
-        cfg = ssl_config(preset, key, **overrides)
-        total, trainer = cfg.iterations, train_sslnbv
+        ssl = ssl_config(preset, key, **overrides)
+        total, trainer = ssl.iterations, partial(train_sslnbv, ssl)
     else:
         if samples is not None:
             overrides["n_samples"] = samples
-        cfg = offline_config(preset, key, **overrides)
+        off = offline_config(preset, key, **overrides)
         if iterations is not None:  # optimisation steps -> whole epochs over F samples
-            overrides["epochs"] = max(1, math.ceil(iterations * cfg.batch_size / cfg.n_samples))
-            cfg = offline_config(preset, key, **overrides)
-        total, trainer = cfg.epochs, train_pcnbv
+            overrides["epochs"] = max(1, math.ceil(iterations * off.batch_size / off.n_samples))
+            off = offline_config(preset, key, **overrides)
+        total, trainer = off.epochs, partial(train_pcnbv, off)
     with progress_bar(f"training {method} on {scenario.name} fold {fold}", total) as advance:
         def tick(row: dict) -> None:
             if method == "sslnbv" or row.get("epoch") is not None:
                 advance()
 
-        path = trainer(cfg, factory, out_dir, seed, init_checkpoint=init, resume=resume,
+        path = trainer(factory, out_dir, seed, init_checkpoint=init, resume=resume,
                        progress=tick)
     ckpt = load_checkpoint(path)
     return {"method": method, "scenario": scenario.name, "fold": fold, "preset": preset,

@@ -42,7 +42,8 @@ if TYPE_CHECKING:
 if not {"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ):
     # OpenMP first: torch runs on OpenMP too, so the two share one thread pool, and an
     # old TBB (found on the development machine) is not probed with a warning per run.
-    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+    _LAYERS = ["omp", "tbb", "workqueue"]
+    numba.config.THREADING_LAYER_PRIORITY = _LAYERS  # type: ignore[attr-defined]
 
 GAIN_TRANSMITTANCE_ENTROPY = 0
 GAIN_OCCLUSION_AWARE = 1

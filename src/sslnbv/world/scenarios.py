@@ -186,7 +186,7 @@ def read_views_file(path: str | Path) -> tuple[Pose, ...]:
     text = path.read_text()
     try:
         rows = _json_rows(json.loads(text)) if text.lstrip()[:1] in "[{" else _text_rows(text)
-        poses = tuple(Pose(r[:3], r[3:7]) for r in rows)
+        poses = tuple(Pose(np.asarray(r[:3]), np.asarray(r[3:7])) for r in rows)
     except (ValueError, KeyError, TypeError, IndexError) as err:
         raise ValueError(f"{path}: bad pose ({err}); each view needs x y z qx qy qz qw") from None
     if not poses:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.cloud import (
@@ -74,8 +75,8 @@ class RaycastScene:
         self._o3d = o3d
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(
-            o3d.core.Tensor(np.asarray(vertices_m, dtype=np.float32)),
-            o3d.core.Tensor(np.asarray(triangles, dtype=np.uint32)),
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(vertices_m, dtype=np.float32)),
+            o3d.core.Tensor.from_numpy(np.ascontiguousarray(triangles, dtype=np.uint32)),
         )
 
     def depth_image(self, camera: CameraIntrinsics, pose: Pose) -> np.ndarray:
@@ -140,12 +141,12 @@ class DepthCamera:
         return self.processing.apply(points, pose.position_m)
 
 
-def place_mesh(plant: PlantMesh, offset_m: np.ndarray, theta_deg: float) -> np.ndarray:
+def place_mesh(plant: PlantMesh, offset_m: ArrayLike, theta_deg: float) -> np.ndarray:
     """Vertices of ``plant`` rotated by ``theta_deg`` about z, then translated by ``offset_m``."""
     return place_points(plant.vertices, offset_m, theta_deg)
 
 
-def place_points(points: np.ndarray, offset_m: np.ndarray, theta_deg: float) -> np.ndarray:
+def place_points(points: np.ndarray, offset_m: ArrayLike, theta_deg: float) -> np.ndarray:
     """(n, 3) points rotated about the z axis by ``theta_deg`` and then translated."""
     c, s = np.cos(np.radians(theta_deg)), np.sin(np.radians(theta_deg))
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
