@@ -374,13 +374,13 @@ class VoxelNBVPlanner(Planner):
         return int(todo[np.argmax(gains[todo])])
 
 
-VARIANTS: dict[str, dict[str, Any]] = {
-    "voxel-grid": {"gain_region": "grid"},
-    "voxel-occlusion": {"gain": "occlusion_aware", "prior": 0.5},
-    "voxel-unobserved": {"gain": "unobserved", "prior": 0.5},
+VARIANTS: dict[str, VoxelNBVConfig] = {
+    "voxel-grid": VoxelNBVConfig(gain_region="grid"),
+    "voxel-occlusion": VoxelNBVConfig.classic("occlusion_aware"),
+    "voxel-unobserved": VoxelNBVConfig.classic("unobserved"),
 }
 """Planner names of other Voxel-NBV gains (CLI ``--planner``): ``voxel-grid`` is the
 authors' gain over the whole workspace, the others are the classic gains of Isler et al.
 (2016) on the same surface region as ``voxel``."""
-for _name, _overrides in VARIANTS.items():
-    register_planner(_name)(partial(VoxelNBVPlanner, **_overrides))
+for _name, _config in VARIANTS.items():
+    register_planner(_name)(partial(VoxelNBVPlanner, _config))
