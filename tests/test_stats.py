@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from sslnbv.evaluation.stats import mean_ci95, paired_test, summarize, views_to
+from sslnbv.evaluation.stats import (
+    mean_ci95,
+    paired_test,
+    summarize,
+    views_to,
+    views_to_text,
+)
 
 
 def test_mean_ci95_known_values():
@@ -22,6 +28,8 @@ def test_views_to_threshold():
     assert views_to(curve, 0.8) == 3
     assert views_to(curve, 0.9) == 4
     assert views_to(curve, 0.99) is None
+    summary = {"views": 4, "views_to_0.8": 3, "views_to_0.9": None}
+    assert (views_to_text(summary, 0.8), views_to_text(summary, 0.9)) == ("3", "> 4")
 
 
 def test_paired_test_detects_a_consistent_difference():

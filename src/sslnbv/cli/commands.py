@@ -162,9 +162,11 @@ def evaluate(
     if json_out:
         emit_json(summary)
     else:
-        console.print(f"{planner}: views to 0.8 = {summary['views_to_0.8']}, to 0.9 = "
-                      f"{summary['views_to_0.9']}, final R = {summary['final_recon_ratio']:.3f}"
-                      f"  ->  {out}")
+        from sslnbv.evaluation.stats import views_to_text
+
+        console.print(f"{planner}: views to 0.8 = {views_to_text(summary, 0.8)}, to 0.9 = "
+                      f"{views_to_text(summary, 0.9)}, final R = "
+                      f"{summary['final_recon_ratio']:.3f}  ->  {out}")
 
 
 @command

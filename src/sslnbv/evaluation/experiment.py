@@ -21,6 +21,7 @@ import numpy as np
 
 from sslnbv.evaluation.crossval import evaluate_planner
 from sslnbv.evaluation.figures import plot_recon_curves
+from sslnbv.evaluation.stats import views_to_text
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.learning.train import train_method
 from sslnbv.world.scenarios import Scenario, get_scenario
@@ -202,9 +203,8 @@ def write_report(out_dir: Path, scenario: Scenario, budget: str, sections: dict)
     lines += ["| planner | views to 0.8 | views to 0.9 | final R | AUC | plan time (s, median) |",
               "|---|---|---|---|---|---|"]
     for s in sections["summaries"]:
-        to = [s[k] if s[k] is not None else f"> {s['views']}" for k in ("views_to_0.8",
-                                                                       "views_to_0.9")]
-        lines.append(f"| {s.get('label', s['planner'])} | {to[0]} | {to[1]} | "
+        lines.append(f"| {s.get('label', s['planner'])} | {views_to_text(s, 0.8)} | "
+                     f"{views_to_text(s, 0.9)} | "
                      f"{s['final_recon_ratio']:.3f} | {s['auc']:.3f} | "
                      f"{s['plan_time_s_median']:.4f} |")
     lines += ["", "## Training", "", "| fold | method | iterations | annotations | wall time (s) |",

@@ -35,6 +35,12 @@ def views_to(mean_curve: np.ndarray, tau: float) -> int | None:
     return int(hits[0] + 1) if len(hits) else None
 
 
+def views_to_text(summary: dict, tau: float) -> str:
+    """A summary's views to ``tau`` for reading: the count, or ``> n`` if never reached."""
+    views = summary[f"views_to_{tau}"]
+    return str(views) if views is not None else f"> {summary['views']}"
+
+
 def area_under_curve(mean_curve: np.ndarray) -> float:
     """Mean of the curve over its views: 1.0 for a perfect reconstruction from view 1."""
     return float(np.mean(mean_curve))
