@@ -34,6 +34,21 @@ def toy():
 
 
 @pytest.fixture(scope="session")
+def toy_objs(tmp_path_factory):
+    """Two different toy plants as OBJ files: external meshes stand in for plant ids."""
+    import trimesh
+
+    d = tmp_path_factory.mktemp("plants")
+    paths = []
+    for seed in (1, 2):
+        p = toy_plant(n_leaves=10, height_m=0.4, seed=seed)
+        path = d / f"toy{seed}.obj"
+        trimesh.Trimesh(p.vertices, p.triangles, process=False).export(path)
+        paths.append(str(path))
+    return paths
+
+
+@pytest.fixture(scope="session")
 def toy_gt(toy):
     return ground_truth_cloud(toy)
 

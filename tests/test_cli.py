@@ -13,7 +13,6 @@ from typer.testing import CliRunner
 import sslnbv.cli.commands  # noqa: F401 - registers the commands
 from sslnbv.cli import app
 from sslnbv.geometry.camera import CameraIntrinsics
-from sslnbv.world.mesh import toy_plant
 from sslnbv.world.scenarios import get_scenario
 
 runner = CliRunner()
@@ -26,21 +25,6 @@ def invoke(*args: str) -> tuple[int, str]:
 
 def json_of(output: str) -> dict:
     return json.loads(next(line for line in output.splitlines() if line.startswith("{")))
-
-
-@pytest.fixture(scope="module")
-def toy_objs(tmp_path_factory):
-    """Two different toy plants as OBJ files: external meshes stand in for plant ids."""
-    import trimesh
-
-    d = tmp_path_factory.mktemp("plants")
-    paths = []
-    for seed in (1, 2):
-        p = toy_plant(n_leaves=10, height_m=0.4, seed=seed)
-        path = d / f"toy{seed}.obj"
-        trimesh.Trimesh(p.vertices, p.triangles, process=False).export(path)
-        paths.append(str(path))
-    return paths
 
 
 def test_plants_lists_thirteen():

@@ -7,6 +7,7 @@ import csv
 import numpy as np
 import torch
 
+from sslnbv.env import ReconstructionCycle
 from sslnbv.learning.checkpoint import load_checkpoint
 from sslnbv.learning.config import offline_config
 from sslnbv.learning.offline import train_pcnbv
@@ -19,15 +20,15 @@ class RecordingFactory:
     """Fake cycles that remember every (P^a, label) so labels can be checked."""
 
     def __init__(self) -> None:
-        self.cycles: list[FakeCycle] = []
+        self.cycles: list[ReconstructionCycle] = []
 
-    def __call__(self, rng: np.random.Generator) -> FakeCycle:
+    def __call__(self, rng: np.random.Generator) -> ReconstructionCycle:
         self.cycles.append(FakeCycle(rng))
         return self.cycles[-1]
 
 
 def test_samples_carry_the_true_ig_of_every_view(tmp_path):
-    cfg = offline_config("tiny", epochs=1)
+    cfg = offline_config("tiny", epochs=1, label="share")
     factory = RecordingFactory()
     ckpt = load_checkpoint(train_pcnbv(cfg, factory, tmp_path, 0, device=CPU))
     assert ckpt["method"] == "pcnbv"
@@ -42,8 +43,8 @@ def test_samples_carry_the_true_ig_of_every_view(tmp_path):
     # first sample of a cycle: IG of view v = share of its points not seen from the start
     first_cycle = factory.cycles[1]  # cycles[0] only told the trainer M
     start = int(buf["view_state"][0].argmax())
-    seen = first_cycle.views[start]
-    expected = [np.mean(~np.isin(first_cycle.views[v], seen)) for v in range(6)]
+    seen = first_cycle.source.views[start]
+    expected = [np.mean(~np.isin(first_cycle.source.views[v], seen)) for v in range(6)]
     np.testing.assert_allclose(labels[0].numpy(), expected, rtol=1e-6)
 
 
@@ -75,3 +76,18 @@ def test_offline_eval_column(tmp_path):
     with open(tmp_path / "metrics.csv", newline="") as fh:
         scores = [float(r["eval_recon"]) for r in csv.DictReader(fh)]
     assert len(scores) == 2 and all(0 < s <= 1 for s in scores)
+
+
+def test_pcnbv_labels_are_the_ground_truth_coverage_gains(tmp_path):
+    factory = RecordingFactory()
+    ckpt = load_checkpoint(train_pcnbv(offline_config("tiny", epochs=1), factory, tmp_path,
+                                       0, device=CPU))
+    assert ckpt["train_config"]["label"] == "coverage"
+    labels, first_cycle = ckpt["buffer"]["target"], factory.cycles[1]
+    plant, views = first_cycle.source.plant, first_cycle.source.views
+    start = int(ckpt["buffer"]["view_state"][0].argmax())
+    # fake views see subsets of P^o exactly: coverage gain = new plant points / |P^o|
+    expected = [len(np.setdiff1d(views[v], views[start])) / len(plant) for v in range(6)]
+    np.testing.assert_allclose(labels[0].numpy(), expected, rtol=1e-6)
+    share = [np.mean(~np.isin(views[v], views[start])) for v in range(6)]
+    assert not np.allclose(labels[0].numpy(), share)  # not Eq. 2's share

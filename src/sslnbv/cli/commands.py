@@ -12,6 +12,11 @@ from sslnbv.progress import console, progress_bar
 
 SCENARIO_HELP = "Scenario: s1, s2 or rw (paper section 2.2)."
 VIEWS_FILE_HELP = "Custom candidate set: one pose 'x y z qx qy qz qw' per line, or JSON."
+SENSOR_HELP = ("A robot instead of the simulator: module:factory or file.py:factory, "
+               "factory(scenario) -> a driver with move_to(pose) and capture() "
+               "(README, 'Use it on your robot').")
+LABEL_HELP = ("IG label: share (Eq. 2, the paper's), count, log_count, growth "
+              "(sslnbv.geometry.metrics).")
 
 
 def _scenario(name: str, views_file: Path | None):
@@ -70,8 +75,9 @@ def scan(
     units: str | None = typer.Option(None, help="m or mm, where a mesh file does not say."),
     views_file: Path | None = typer.Option(None, help=VIEWS_FILE_HELP),
     seed: int = typer.Option(0, help="Seed of the sensor noise (RW)."),
+    sensor: str | None = typer.Option(None, help=SENSOR_HELP),
 ) -> None:
-    """Simulate the camera at candidate views and fuse the clouds."""
+    """Simulate the camera (or drive the --sensor) at candidate views and fuse the clouds."""
     from sslnbv.env.factory import CycleFactory
     from sslnbv.geometry.cloud import write_ply
     from sslnbv.world.scenarios import Placement
@@ -87,7 +93,7 @@ def scan(
         raise ValueError("--views needs at least one view index")
     base = np.asarray(scen.plant_base_m)
     placement = Placement((base[0] + dx, base[1] + dy, base[2]), theta)
-    factory = CycleFactory(scen, (plant,), units=units)
+    factory = CycleFactory(scen, (plant,), units=units, sensor=sensor)
     cycle = factory.simulate(plant, placement, np.random.default_rng(seed))
     state = cycle.reset(indices[0])
     for v in indices[1:]:
@@ -100,7 +106,8 @@ def scan(
         emit_json(result)
     else:
         for i, v in enumerate(indices):
-            console.print(f"view {v:3d}: IG {state.ig[i]:.4f}   R {state.recon_ratio[i]:.4f}")
+            ratio = f"   R {state.recon_ratio[i]:.4f}" if state.recon_ratio else ""
+            console.print(f"view {v:3d}: IG {state.ig[i]:.4f}{ratio}")
         console.print(f"fused cloud: {result['points']} points")
 
 
@@ -150,6 +157,9 @@ def evaluate(
     units: str | None = typer.Option(None, help="m or mm, where a mesh file does not say."),
     views_file: Path | None = typer.Option(None, help=VIEWS_FILE_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout."),
+    label: str | None = typer.Option(None, help=LABEL_HELP + " The label ig-oracle "
+                                     "maximises; default: the checkpoint's, else share."),
+    sensor: str | None = typer.Option(None, help=SENSOR_HELP),
 ) -> None:
     """Reconstruction cycles with one planner over the K-fold test sets."""
     from sslnbv.evaluation.crossval import evaluate_planner
@@ -158,7 +168,8 @@ def evaluate(
         scenario=_scenario(scenario, views_file), planner=planner, out_dir=out,
         checkpoint=checkpoint, folds=[int(f) for f in _csv(folds)] or None, reps=reps,
         plants=tuple(_csv(plants_)) or None, dataset=dataset, seed=seed,
-        workers=workers or None, units=units, compare=[Path(d) for d in _csv(compare)])
+        workers=workers or None, units=units, compare=[Path(d) for d in _csv(compare)],
+        label=label, sensor=sensor)
     if json_out:
         emit_json(summary)
     else:
@@ -202,6 +213,12 @@ def train(
     units: str | None = typer.Option(None, help="m or mm, where a mesh file does not say."),
     views_file: Path | None = typer.Option(None, help=VIEWS_FILE_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary at the end."),
+    label: str | None = typer.Option(None, help=LABEL_HELP + " pcnbv also: coverage "
+                                     "(ground truth, its default). Default: --init's, else "
+                                     "the method's."),
+    precision: str | None = typer.Option(None, help="fp32, bf16 or auto (bf16 where the "
+                                         "hardware has it). Default: the preset's."),
+    sensor: str | None = typer.Option(None, help=SENSOR_HELP),
 ) -> None:
     """Train SSL-NBV online or PC-NBV offline on a fold's training plants."""
     from sslnbv.learning.train import train_method
@@ -210,7 +227,7 @@ def train(
         method=method, scenario=_scenario(scenario, views_file), fold=fold,
         iterations=iterations, preset=preset, init=init, resume=resume, out_dir=out,
         seed=seed, plants=tuple(_csv(plants_)) or None, dataset=dataset, samples=samples,
-        units=units)
+        units=units, label=label, precision=precision, sensor=sensor)
     if json_out:
         emit_json(result)
     else:

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sslnbv.geometry.camera import CameraIntrinsics
-from sslnbv.geometry.metrics import intersection_mask
+from sslnbv.geometry.metrics import ViewNovelty, count_scale, get_label, intersection_mask, share
 from sslnbv.geometry.pose import Pose
 from sslnbv.world.sources import ViewSource
 
@@ -44,6 +44,9 @@ class CycleState:
         Visited views in order; ``history[0]`` is the start view.
     ig : list of float
         Measured IG (Eq. 2) of each visited view; 1.0 for the start view.
+    label : list of float
+        The cycle's IG label (:mod:`sslnbv.geometry.metrics`) of each visited view, the
+        value SSL-NBV learns from; equal to ``ig`` for the paper's ``share`` label.
     recon_ratio : list of float
         R after each view (empty where the source has no ground truth).
     observations : list of Observation
@@ -54,6 +57,7 @@ class CycleState:
     visited: np.ndarray
     history: list[int] = field(default_factory=list)
     ig: list[float] = field(default_factory=list)
+    label: list[float] = field(default_factory=list)
     recon_ratio: list[float] = field(default_factory=list)
     observations: list[Observation] = field(default_factory=list)
 
@@ -69,11 +73,18 @@ class CycleState:
 
 
 class ReconstructionCycle:
-    """A plant reconstruction cycle over a :class:`ViewSource`."""
+    """A plant reconstruction cycle over a :class:`ViewSource`.
 
-    def __init__(self, source: ViewSource, n_views: int) -> None:
+    ``label`` names the IG label (:data:`sslnbv.geometry.metrics.LABELS`) the cycle
+    measures for every view, besides the paper's Eq. 2 IG.
+    """
+
+    def __init__(self, source: ViewSource, n_views: int, label: str = "share") -> None:
         self.source = source
         self.n_views = n_views
+        self.label = label
+        self._label_fn = get_label(label)
+        self._count_scale = count_scale(source.delta_m)
         gt = source.ground_truth()
         self.ground_truth = None if gt is None or len(gt) == 0 else gt
         self._gt_tree = None if self.ground_truth is None else cKDTree(self.ground_truth)
@@ -94,9 +105,13 @@ class ReconstructionCycle:
 
     @property
     def workspace_bounds_m(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The scenario's plant workspace, where the source knows its scenario."""
-        scenario = getattr(self.source, "scenario", None)
-        return None if scenario is None else scenario.workspace_bounds_m
+        """The plant workspace, where the source knows it."""
+        return self.source.workspace_bounds_m
+
+    @property
+    def grid_shape(self) -> tuple[int, int] | None:
+        """(n_angles, n_heights) of a cylinder candidate grid, None for other sets."""
+        return self.source.grid_shape
 
     @property
     def n_candidates(self) -> int:
@@ -124,14 +139,15 @@ class ReconstructionCycle:
         """Move to ``view``: capture P^c (step 3), measure its IG by Eq. 2 (step 4), fuse it
         into P^a and mark it in V (step 6), and update R."""
         self._check_view(view)
-        cloud = self.capture(view)
-        fresh = cloud[self.novel_mask(view)]
+        novelty = self.novelty(view)
+        fresh = novelty.cloud[novelty.new]
         s = self.state
-        s.ig.append(float(len(fresh) / len(cloud)) if len(cloud) else 0.0)
+        s.ig.append(share(novelty))
+        s.label.append(self._label_fn(novelty))
         s.accumulated = np.vstack([s.accumulated, fresh])
         s.visited[view] = True
         s.history.append(view)
-        s.observations.append(Observation(view, self.candidates[view], cloud))
+        s.observations.append(Observation(view, self.candidates[view], novelty.cloud))
         self._acc_tree = None  # P^a changed: rebuild lazily
         del self._novel[view]
         if len(fresh):
@@ -173,10 +189,18 @@ class ReconstructionCycle:
             return np.zeros((0, 3))
 
     # -- labels for the oracles and for PC-NBV's strong supervision ---------------------
+    def novelty(self, view: int) -> ViewNovelty:
+        """P^c at ``view`` and its novelty against the current P^a (captures, does not fuse)."""
+        return ViewNovelty(self.capture(view), self.novel_mask(view),
+                           len(self.state.accumulated), self._count_scale)
+
     def candidate_ig(self, view: int) -> float:
         """True Eq. (2) IG of ``view`` against the current P^a (captures, does not fuse)."""
-        mask = self.novel_mask(view)
-        return float(np.count_nonzero(mask) / len(mask)) if len(mask) else 0.0
+        return share(self.novelty(view))
+
+    def candidate_label(self, view: int) -> float:
+        """True value of the cycle's label at ``view`` (captures, does not fuse)."""
+        return self._label_fn(self.novelty(view))
 
     def coverage_gain(self, view: int) -> float:
         """Share of P^o that ``view`` would add to R (the Oracle's criterion)."""

@@ -8,10 +8,12 @@ from pathlib import Path
 import numpy as np
 
 from sslnbv.env.cycle import ReconstructionCycle
+from sslnbv.geometry.metrics import get_label
 from sslnbv.world.ground_truth import ground_truth_cloud
 from sslnbv.world.mesh import PlantMesh
 from sslnbv.world.plants import plant_label
-from sslnbv.world.scenarios import Scenario
+from sslnbv.world.robot import Sensor, SensorSource, load_sensor
+from sslnbv.world.scenarios import Placement, Scenario
 from sslnbv.world.sources import DatasetSource, SimulatedSource, ViewSource
 
 
@@ -28,19 +30,26 @@ class CycleFactory:
 
     Called with a generator it draws a plant and a placement at random (section 2.2: a
     new random plant and pose for every cycle). With ``dataset`` set, views are replayed
-    from pre-collected captures instead of being simulated.
+    from pre-collected captures instead of being simulated; with ``sensor`` set (a driver
+    of :mod:`sslnbv.world.robot` or its ``module:factory`` spec) they are captured by it.
+    ``label`` is the IG label its cycles measure (:data:`sslnbv.geometry.metrics.LABELS`).
     """
 
     scenario: Scenario
     plants: tuple[str, ...]
     dataset: Path | None = None
     units: str | None = None
+    label: str = "share"
+    sensor: Sensor | str | None = None
     _meshes: dict[str, PlantMesh] = field(default_factory=dict, repr=False)
     _ground_truths: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if not self.plants:
             raise ValueError("a cycle factory needs at least one plant")
+        get_label(self.label)  # an unknown label fails here, before any plant is built
+        if isinstance(self.sensor, str):
+            self.sensor = load_sensor(self.sensor, self.scenario)
 
     def __call__(self, rng: np.random.Generator) -> ReconstructionCycle:
         plant = str(rng.choice(self.plants))
@@ -50,10 +59,14 @@ class CycleFactory:
         return self.simulate(plant, self.scenario.sample_placement(rng), rng)
 
     def simulate(self, plant: str, placement, rng: np.random.Generator) -> ReconstructionCycle:
-        """A simulated cycle of ``plant`` at ``placement`` (a :class:`Placement`)."""
-        return ReconstructionCycle(self.source(plant, placement, rng), self.scenario.n_views)
+        """A cycle of ``plant`` at ``placement`` (a :class:`Placement`): simulated, or on
+        the sensor where one is plugged in."""
+        return ReconstructionCycle(self.source(plant, placement, rng), self.scenario.n_views,
+                                   self.label)
 
     def source(self, plant: str, placement, rng: np.random.Generator) -> ViewSource:
+        if self.sensor is not None:
+            return SensorSource(self.sensor, self.scenario, plant=plant, placement=placement)
         mesh = self.mesh(plant)
         gt = None
         if not self.scenario.ground_truth_from_views:
@@ -66,16 +79,49 @@ class CycleFactory:
     def replay(self, plant: str, placement: str) -> ReconstructionCycle:
         assert self.dataset is not None
         source = DatasetSource(self.dataset, plant, placement, self.scenario)
-        return ReconstructionCycle(source, self.scenario.n_views)
+        return ReconstructionCycle(source, self.scenario.n_views, self.label)
 
     def mesh(self, plant: str) -> PlantMesh:
         if plant not in self._meshes:
             self._meshes[plant] = load_plant_model(plant, self.units)
         return self._meshes[plant]
 
+    def check_plants(self, placement: Placement | None = None) -> None:
+        """Fail before a run when a plant yields no points in any view: wrong units, a
+        plant outside the workspace, a camera that sees nothing. Simulated at
+        ``placement`` (default: the nominal one), or the first pose of the dataset; the
+        views are captured until one sees points."""
+        for plant in self.plants:
+            source = self._probe(plant, placement)
+            if not any(len(source.capture(v)) for v in range(len(source.candidates))):
+                raise ValueError(self._no_points(plant, len(source.candidates)))
+
+    def _probe(self, plant: str, placement: Placement | None) -> ViewSource:
+        if self.dataset is not None:
+            first = dataset_placements(self.dataset, plant)[0]
+            return DatasetSource(self.dataset, plant, first, self.scenario)
+        nominal = Placement(self.scenario.plant_base_m, 0.0)
+        return self.source(plant, placement or nominal, np.random.default_rng(0))
+
+    def _no_points(self, plant: str, n_views: int) -> str:
+        lo, hi = self.scenario.workspace_bounds_m
+        where = f"dataset {self.dataset}" if self.dataset else f"scenario {self.scenario.name}"
+        size = "" if self.dataset else \
+            f"it measures {_dims(np.ptp(self.mesh(plant).vertices, axis=0))} m, "
+        return (f"plant {plant!r} yields no points in any of the {n_views} views of {where}: "
+                f"{size}the workspace {_dims(hi - lo)} m from {_dims(lo)} to {_dims(hi)}; "
+                f"check --units (m or mm), the plant's placement and the camera")
+
+
+def _dims(v: np.ndarray) -> str:
+    return " x ".join(f"{x:.3g}" for x in v)
+
 
 def dataset_placements(root: Path, plant: str) -> list[str]:
     """The placement directories a dataset holds for ``plant``."""
+    if not Path(root).is_dir():
+        raise FileNotFoundError(f"dataset folder {root} does not exist: check --dataset, or "
+                                f"write one with `sslnbv collect`")
     d = Path(root) / plant_label(plant)
     found = sorted(p.name for p in d.iterdir() if p.is_dir()) if d.is_dir() else []
     if not found:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import CycleRecord, plan_episodes, run_episodes, write_results
+from sslnbv.learning.checkpoint import checkpoint_label
 from sslnbv.world.scenarios import Scenario
 
 
@@ -26,17 +27,26 @@ def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
                      reps: int = 50, plants: tuple[str, ...] | None = None,
                      dataset: Path | None = None, seed: int = 0, workers: int | None = None,
                      units: str | None = None, compare: list[Path] | None = None,
+                     label: str | None = None, sensor: str | None = None,
                      on_done=None) -> dict:
-    """Run ``reps`` cycles per fold and write the results (CONTRACT.md).
+    """Run ``reps`` cycles per fold and write the results (``summary.json``, ``runs.csv``,
+    ``recon_ratio.png``).
 
     ``checkpoint`` may contain ``{fold}``: each fold then loads its own network, trained
-    without its test plants.
+    without its test plants. ``label`` is the IG label the cycles measure (``runs.csv``
+    column ``label``) and the one ``ig-oracle`` maximises; default: the checkpoint's
+    training label, else Eq. 2's ``share``. ``sensor``: a robot driver's
+    ``module:factory`` (:mod:`sslnbv.world.robot`) capturing the views, in one process.
     """
     from sslnbv.progress import progress_bar
 
     sets = fold_sets(scenario, folds, plants)
     all_plants = tuple(sorted({p for s in sets.values() for p in s}))
-    factory = CycleFactory(scenario, all_plants, dataset=dataset, units=units)
+    if label is None:
+        label = checkpoint_label(Path(str(checkpoint).format(fold=next(iter(sets))))
+                                 ) if checkpoint else "share"
+    factory = CycleFactory(scenario, all_plants, dataset=dataset, units=units, label=label,
+                           sensor=sensor)
     episodes = plan_episodes(scenario, sets, reps, seed, dataset)
     t0 = time.perf_counter()
     records: list[CycleRecord] = []
@@ -47,7 +57,7 @@ def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
             records += run_episodes(factory, planner, group, kwargs, workers, on_done or advance)
     extra = {"folds": list(sets), "test_plants": [list(s) for s in sets.values()],
              "wall_time_s": round(time.perf_counter() - t0, 2), "seed": seed,
-             "checkpoint": str(checkpoint) if checkpoint else None,
+             "checkpoint": str(checkpoint) if checkpoint else None, "label": label,
              "dataset": str(dataset) if dataset else None}
     summary = write_results(Path(out_dir), records, scenario.name, planner, extra)
     if compare:

@@ -46,6 +46,7 @@ class CycleRecord:
     episode: Episode
     views: list[int] = field(default_factory=list)
     ig: list[float] = field(default_factory=list)
+    label: list[float] = field(default_factory=list)
     recon_ratio: list[float] = field(default_factory=list)
     plan_time_s: list[float] = field(default_factory=list)
 
@@ -75,6 +76,10 @@ def run_episode(factory: CycleFactory, episode: Episode, planner: Planner) -> Cy
         cycle = factory.replay(episode.plant, episode.placement)
     else:
         cycle = factory.simulate(episode.plant, episode.placement, sensor_rng)
+    if cycle.ground_truth is None:
+        raise ValueError(f"{episode.plant}: the sensor gives no ground truth, so R cannot be "
+                         "measured; give the driver a ground_truth() method, use a scenario "
+                         "that merges all views (--scenario rw), or record a dataset")
     planner.reset(cycle, planner_rng)
     state = cycle.reset(episode.start_view)
     record = CycleRecord(episode)
@@ -83,7 +88,7 @@ def run_episode(factory: CycleFactory, episode: Episode, planner: Planner) -> Cy
         view = planner.select(state)
         record.plan_time_s.append(time.perf_counter() - t0)
         state = cycle.step(view)
-    record.views, record.ig = list(state.history), list(state.ig)
+    record.views, record.ig, record.label = list(state.history), list(state.ig), list(state.label)
     record.recon_ratio = list(state.recon_ratio)
     return record
 
@@ -119,6 +124,8 @@ def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episod
     """
     kwargs = planner_kwargs or {}
     workers = min(workers or os.cpu_count() or 1, len(episodes)) or 1
+    if factory.sensor is not None:
+        workers = 1  # one robot
     planner = make_planner(planner_name, **kwargs)  # here: bad names and paths fail clearly
     if workers == 1 or len(episodes) < MIN_EPISODES_PER_POOL:
         return [_tick(run_episode(factory, e, planner), on_done) for e in episodes]
@@ -160,7 +167,7 @@ def write_results(out_dir: Path, records: list[CycleRecord], scenario: str, plan
 
 
 RUN_COLUMNS = ("fold", "rep", "plant", "placement", "start_view", "step", "view", "ig",
-               "recon_ratio", "plan_time_s")
+               "label", "recon_ratio", "plan_time_s")
 
 
 def write_runs_csv(path: Path, records: Iterable[CycleRecord]) -> None:
@@ -174,7 +181,8 @@ def write_runs_csv(path: Path, records: Iterable[CycleRecord]) -> None:
             times = [0.0, *r.plan_time_s]  # the start view is not planned
             for i, view in enumerate(r.views):
                 w.writerow([e.fold, e.rep, e.plant, place, e.start_view, i + 1, view,
-                            f"{r.ig[i]:.6f}", f"{r.recon_ratio[i]:.6f}", f"{times[i]:.6f}"])
+                            f"{r.ig[i]:.6f}", f"{r.label[i]:.6f}", f"{r.recon_ratio[i]:.6f}",
+                            f"{times[i]:.6f}"])
 
 
 def read_runs_csv(path: Path) -> dict[tuple[int, int], list[float]]:

@@ -1,17 +1,34 @@
-"""The IG metric of Eq. (2), fusion and the reconstruction ratio (sections 2.1.1, 2.3.1).
+"""The IG metric of Eq. (2), IG labels, fusion and the reconstruction ratio (sections
+2.1.1, 2.3.1).
 
 All functions take plain (n, 3) arrays; a reference cloud may also be passed as a prebuilt
 :class:`scipy.spatial.cKDTree` so a loop that queries it many times builds it once.
+
+**IG labels** are the plug-in point for a new IG metric. A label maps a
+:class:`ViewNovelty` (a captured cloud P^c, which of its points are new, |P^a_t|) to the
+float that SSL-NBV's network learns to predict and the IG-oracle maximises. Register one
+with :func:`register_label` and pass its name as ``--label NAME``::
+
+    @register_label("half_count")
+    def half_count(v: ViewNovelty) -> float:
+        return 0.5 * v.n_new / v.count_scale
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TypeAlias
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 Reference: TypeAlias = np.ndarray | cKDTree
+
+PLANT_AREA_M2 = 0.35
+"""Silhouette bound of the scenarios' plants (0.7 m tall, 0.5 m wide): the surface one
+view of a plant can show at most."""
 
 
 def _tree(reference: Reference) -> cKDTree | None:
@@ -55,12 +72,11 @@ def information_gain(view: np.ndarray, accumulated: Reference, delta_m: float) -
     """Self-supervised IG of a view, ``g = |P^n| / |P^c|`` (section 2.1.1, step 4).
 
     An empty view gains nothing (0.0); any non-empty view against an empty
-    accumulated cloud gains everything (1.0).
+    accumulated cloud gains everything (1.0). The :func:`share` label on whole clouds.
     """
     v = np.asarray(view, dtype=np.float64).reshape(-1, 3)
-    if len(v) == 0:
-        return 0.0
-    return float(np.count_nonzero(~intersection_mask(v, accumulated, delta_m)) / len(v))
+    new = ~intersection_mask(v, accumulated, delta_m)
+    return share(ViewNovelty(v, new, 0, count_scale(delta_m)))
 
 
 def fuse(accumulated: np.ndarray, view: np.ndarray, delta_m: float,
@@ -78,3 +94,93 @@ def reconstruction_ratio(ground_truth: np.ndarray, accumulated: Reference,
     if len(gt) == 0:
         raise ValueError("the ground-truth cloud is empty: reconstruction ratio undefined")
     return float(np.count_nonzero(intersection_mask(gt, accumulated, delta_m)) / len(gt))
+
+
+# -- IG labels: what the network predicts and the IG-oracle maximises ---------------------
+def count_scale(delta_m: float) -> float:
+    """The unit of the count labels: how many delta-spaced points fill the largest plant
+    silhouette, ``PLANT_AREA_M2 / delta_m**2`` (S1: 38,889; RW: 3,500).
+
+    Fixed by the scenario's resolution, not by the data, so a label means the same on every
+    step of a cycle and on every plant, and a checkpoint's predictions stay comparable.
+    """
+    if not delta_m > 0:
+        raise ValueError(f"delta must be positive, got {delta_m}")
+    return PLANT_AREA_M2 / delta_m**2
+
+
+@dataclass(frozen=True)
+class ViewNovelty:
+    """One candidate view's capture and its novelty against P^a_t (Eq. 2).
+
+    Attributes
+    ----------
+    cloud : (n, 3) float
+        P^c_{t+1}.
+    new : (n,) bool
+        Which points of ``cloud`` form P^n_{t+1} (farther than delta from P^a_t).
+    n_accumulated : int
+        |P^a_t|.
+    count_scale : float
+        Unit of the count labels (:func:`count_scale`).
+    """
+
+    cloud: np.ndarray
+    new: np.ndarray
+    n_accumulated: int
+    count_scale: float
+
+    @property
+    def n_new(self) -> int:
+        """|P^n_{t+1}|."""
+        return int(np.count_nonzero(self.new))
+
+
+Label: TypeAlias = Callable[[ViewNovelty], float]
+LABELS: dict[str, Label] = {}
+"""Registered IG labels by name (:func:`register_label`)."""
+
+
+def register_label(name: str) -> Callable[[Label], Label]:
+    """Decorator: make a label available by ``name`` (``SSLConfig.label``, ``--label``)."""
+
+    def wrap(fn: Label) -> Label:
+        LABELS[name] = fn
+        return fn
+
+    return wrap
+
+
+def get_label(name: str) -> Label:
+    """The registered label ``name``, with a clear error for an unknown one."""
+    if name not in LABELS:
+        raise ValueError(f"unknown IG label {name!r}; choose one of {', '.join(LABELS)}")
+    return LABELS[name]
+
+
+@register_label("share")
+def share(v: ViewNovelty) -> float:
+    """The paper's IG, Eq. (2): ``|P^n| / |P^c|``; 0 for an empty view."""
+    return v.n_new / len(v.new) if len(v.new) else 0.0
+
+
+@register_label("count")
+def count(v: ViewNovelty) -> float:
+    """New points in count-scale units, ``|P^n| / count_scale``: rewards seeing much new
+    surface, where the share rewards a view that sees little, all of it new."""
+    return v.n_new / v.count_scale
+
+
+@register_label("log_count")
+def log_count(v: ViewNovelty) -> float:
+    """``log(1 + |P^n|) / log(1 + count_scale)``, in [0, ~1]: ranks views as ``count`` does
+    but keeps late-cycle gains (tens to hundreds of points) apart in squared error."""
+    return math.log1p(v.n_new) / math.log1p(v.count_scale)
+
+
+@register_label("growth")
+def growth(v: ViewNovelty) -> float:
+    """``|P^n| / |P^a_{t+1}|``, the share of the fused cloud the view adds: ranks views as
+    ``count`` does at a given step and needs no scale."""
+    total = v.n_accumulated + v.n_new
+    return v.n_new / total if total else 0.0

@@ -1,6 +1,9 @@
 """Checkpoints of the learned planners: everything needed to resume or to plan.
 
-One file, a dict written with ``torch.save`` and read with ``weights_only=True``:
+One file: a header line ``SSLNBV-CHECKPOINT <format> sha256=<hex>``, then a dict written
+with ``torch.save`` (read with ``weights_only=True``) whose SHA-256 the header holds, so a
+truncated or corrupted file, or one of another format version, is refused in one line.
+Format 1 files (the bare ``torch.save`` dict, before the header) are still read.
 
 ========================  ===============================================================
 ``format``                checkpoint format version (:data:`FORMAT_VERSION`)
@@ -27,8 +30,9 @@ so a run killed mid-write leaves the previous checkpoint intact.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import io
 import os
-import pickle
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +42,11 @@ import torch
 from sslnbv.learning.config import NetworkConfig, config_from_dict
 from sslnbv.learning.network import PCNBVNet
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+MAGIC = b"SSLNBV-CHECKPOINT"
+"""First word of a checkpoint file."""
+LEGACY_FORMAT = 1
+"""A bare ``torch.save`` zip without header or checksum, still read."""
 CHECKPOINT_NAME = "checkpoint.pt"
 """File name of a run's checkpoint inside its output folder."""
 REQUIRED_KEYS = ("format", "method", "n_candidates", "network_config", "train_config",
@@ -53,10 +61,16 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     if missing:
         raise ValueError(f"checkpoint payload lacks {missing}")
     path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    body = buf.getvalue()
+    header = b"%s %d sha256=%s\n" % (MAGIC, FORMAT_VERSION,
+                                      hashlib.sha256(body).hexdigest().encode())
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with open(tmp, "wb") as fh:
-            torch.save(payload, fh)
+            fh.write(header)
+            fh.write(body)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -80,19 +94,43 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise FileNotFoundError(
             f"no checkpoint at {path}: train one first (online SSL-NBV or offline PC-NBV), "
             f"or start without resume / pass the right path")
+    version, body = _checked_body(path, path.read_bytes())
     try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except (RuntimeError, EOFError, pickle.UnpicklingError, OSError, ValueError) as err:
-        raise ValueError(
-            f"checkpoint {path} is corrupt or truncated ({type(err).__name__}: {err}); "
-            f"delete it and train again, or resume from an intact copy") from err
+        ckpt = torch.load(io.BytesIO(body), map_location=map_location, weights_only=True)
+    except Exception as err:  # noqa: BLE001 - whatever torch makes of bad bytes
+        first = next(iter(str(err).splitlines()), "")
+        raise _corrupt(path, f"{type(err).__name__}: {first}") from err
     if not isinstance(ckpt, dict) or any(k not in ckpt for k in REQUIRED_KEYS):
         missing = [k for k in REQUIRED_KEYS if not isinstance(ckpt, dict) or k not in ckpt]
         raise ValueError(f"{path} is not an sslnbv checkpoint (missing {missing})")
-    if ckpt["format"] != FORMAT_VERSION:
-        raise ValueError(f"{path} has checkpoint format {ckpt['format']}, this code reads "
-                         f"{FORMAT_VERSION}; retrain with this version")
+    if ckpt["format"] != version:
+        raise ValueError(f"{path} says format {version} in its header and {ckpt['format']} "
+                         f"inside; it is damaged: train again")
     return ckpt
+
+
+def _checked_body(path: Path, raw: bytes) -> tuple[int, bytes]:
+    """(format version, the ``torch.save`` bytes) of a checkpoint file, its header and
+    checksum checked."""
+    if raw[:2] == b"PK":  # a bare torch.save zip: format 1
+        return LEGACY_FORMAT, raw
+    head, _, body = raw.partition(b"\n")
+    fields = head.split(b" ")
+    if len(fields) != 3 or fields[0] != MAGIC or not fields[2].startswith(b"sha256="):
+        raise ValueError(f"{path} is not an sslnbv checkpoint (it has no checkpoint header); "
+                         f"pass the checkpoint.pt a training run wrote")
+    if fields[1] != str(FORMAT_VERSION).encode():
+        raise ValueError(f"{path} has checkpoint format {fields[1].decode(errors='replace')}, "
+                         f"this code reads {FORMAT_VERSION} and {LEGACY_FORMAT}: use the sslnbv "
+                         f"version that wrote it, or train again")
+    if hashlib.sha256(body).hexdigest().encode() != fields[2][len(b"sha256="):]:
+        raise _corrupt(path, "its checksum does not match")
+    return FORMAT_VERSION, body
+
+
+def _corrupt(path: Path, why: str) -> ValueError:
+    return ValueError(f"checkpoint {path} is corrupt or truncated ({why}); delete it and "
+                      f"train again, or resume from an intact copy")
 
 
 def network_from_checkpoint(ckpt: dict, device: torch.device) -> PCNBVNet:
@@ -126,3 +164,13 @@ def config_dict(cfg: Any) -> dict:
             return [plain(x) for x in v]
         return v
     return plain(dataclasses.asdict(cfg))
+
+
+def checkpoint_label(path: str | Path) -> str:
+    """The self-supervised IG label a checkpoint's network was trained to predict
+    (``share`` for checkpoints that predate labels, and for PC-NBV's ground-truth
+    ``coverage``, which a cycle without a model cannot measure)."""
+    from sslnbv.geometry.metrics import LABELS
+
+    label = load_checkpoint(path)["train_config"].get("label", "share")
+    return label if label in LABELS else "share"

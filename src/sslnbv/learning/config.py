@@ -68,6 +68,12 @@ class SSLConfig:
 
     network: NetworkConfig = field(default_factory=NetworkConfig)
     """The DL-NBV network."""
+    label: str = "share"
+    """The measured IG the network learns (step 4): ``share`` is Eq. 2, the paper's; any
+    label of :data:`sslnbv.geometry.metrics.LABELS` (``count``, ``log_count``, ...)."""
+    precision: str = "fp32"
+    """Arithmetic of training and prediction: ``fp32``, ``bf16`` (autocast; master weights
+    stay fp32) or ``auto`` (bf16 where the CPU has AMX / AVX512-BF16, or on a GPU)."""
     iterations: int = 50_000
     """T: training iterations (robot motions), section 2.2.3 / 4.3.3."""
     views_per_cycle: int = 10
@@ -104,14 +110,21 @@ class SSLConfig:
 class OfflineConfig:
     """Offline strongly supervised PC-NBV training, paper sections 2.1.4 and 2.2.4.
 
-    Every sample carries the true Eq. 2 IG of all M candidates (A_off = F x M, section
-    2.3.2). Batch size and network are SSL-NBV's; 200 epochs of F / N = 250 batches is
-    50,000 updates, matching SSL-NBV's T as section 2.2.4 asks ("similar ... training
-    iterations and epochs"). Samples are states of cycles driven by random views.
+    Every sample carries the true label of all M candidates (A_off = F x M, section
+    2.3.2): by default the ground-truth coverage gain PC-NBV was designed for. Batch size
+    and network are SSL-NBV's; 200 epochs of F / N = 250 batches is 50,000 updates,
+    matching SSL-NBV's T as section 2.2.4 asks ("similar ... training iterations and
+    epochs"). Samples are states of cycles driven by random views.
     """
 
     network: NetworkConfig = field(default_factory=NetworkConfig)
     """The DL-NBV network (same as SSL-NBV)."""
+    label: str = "coverage"
+    """PC-NBV's strong label: ``coverage``, the share of the ground-truth surface P^o a
+    view adds (Zeng et al.; it needs complete plant models), or a self-supervised label
+    of :data:`sslnbv.geometry.metrics.LABELS` (``share`` is Eq. 2)."""
+    precision: str = "fp32"
+    """As :attr:`SSLConfig.precision`."""
     n_samples: int = 8000
     """F: training samples, each labelled for all M views (S1: 8000, RW: 1920)."""
     views_per_cycle: int = 10

@@ -1,8 +1,9 @@
 """Offline strongly supervised PC-NBV training, the baseline of section 2.2.4.
 
-Two phases: collect F samples, each labelled with the true Eq. 2 IG of *all* M candidates
-against the current accumulated cloud (A_off = F x M annotations, section 2.3.2), on
-cycles driven by random views; then train the same network for whole epochs with the
+Two phases: collect F samples, each labelled for *all* M candidates against the current
+accumulated cloud (A_off = F x M annotations, section 2.3.2) with the ground-truth
+coverage gain PC-NBV was designed for (or a self-supervised label, ``OfflineConfig.label``),
+on cycles driven by random views; then train the same network for whole epochs with the
 strong loss L^s (Eq. 3). Checkpoints use the SSL-NBV format (method ``"pcnbv"``).
 """
 
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from sslnbv.env import ReconstructionCycle
 from sslnbv.learning.buffer import ReplayBuffer
 from sslnbv.learning.checkpoint import (
     CHECKPOINT_NAME,
@@ -37,6 +39,7 @@ from sslnbv.learning.online import (
     MetricsLog,
     Progress,
     TrainingRun,
+    check_label,
     evaluate_cycles,
     make_optimizer,
     make_rngs,
@@ -112,13 +115,22 @@ def collect_cycle(run: _Run, cfg: OfflineConfig, env_factory: EnvFactory) -> Non
     ones = np.ones(m, dtype=np.float32)
     while run.samples < cfg.n_samples:
         points = sample_points(state.accumulated, run.net.cfg.n_points, run.rngs["act"])
-        labels = np.array([cycle.candidate_ig(v) for v in range(m)], dtype=np.float32)
+        labels = np.array([strong_label(cycle, v, cfg.label) for v in range(m)],
+                          dtype=np.float32)
         run.buffer.add(points, state.view_state, labels, ones)
         run.samples += 1
         run.annotations += m  # every candidate visited once to label this sample
         if state.step >= min(cfg.views_per_cycle, m) - 1:
             break
         state = cycle.step(int(rng.choice(np.flatnonzero(~state.visited))))
+
+
+def strong_label(cycle: ReconstructionCycle, view: int, label: str) -> float:
+    """The offline label of ``view``: ground-truth ``coverage`` gain, or the cycle's own."""
+    if label == "coverage":
+        return cycle.coverage_gain(view)
+    check_label(cycle, label)
+    return cycle.candidate_label(view)
 
 
 def train_epoch(run: _Run, cfg: OfflineConfig, device: torch.device) -> float:

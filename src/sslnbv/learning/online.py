@@ -50,8 +50,8 @@ EnvFactory = Callable[[np.random.Generator], ReconstructionCycle]
 Progress = Callable[[dict[str, Any]], None]
 """Called with each metrics row."""
 
-METRIC_COLUMNS = ("iteration", "cycle", "view", "loss", "epsilon", "ig", "annotations",
-                  "recon_ratio", "eval_recon", "wall_time_s")
+METRIC_COLUMNS = ("iteration", "cycle", "view", "loss", "epsilon", "ig", "label",
+                  "annotations", "recon_ratio", "eval_recon", "wall_time_s")
 RNG_NAMES = ("env", "act", "replay")
 """The numpy generators of a run: cycles and start views; sampling and exploration;
 replay batches."""
@@ -121,15 +121,16 @@ def train_sslnbv(
         predicted = predict_ig(net, points, view_state, device)
         # (2) Epsilon-greedy choice of v_{t+1} among the unvisited views (Eq. 1).
         view = epsilon_greedy(predicted, state.visited, run.epsilon, rngs["act"])
-        # (3) Move the camera to v_{t+1} and capture P^c_{t+1}; (4) measure its IG by
-        #     Eq. 2 against P^a_t from the robot's own data; (6) fuse P^c into P^a_{t+1}
-        #     and set V_{t+1}. The cycle does (3), (4) and (6) in one call.
+        # (3) Move the camera to v_{t+1} and capture P^c_{t+1}; (4) measure its IG
+        #     against P^a_t from the robot's own data (cfg.label: Eq. 2's share, or a
+        #     count of new points); (6) fuse P^c into P^a_{t+1} and set V_{t+1}. The
+        #     cycle does (3), (4) and (6) in one call.
         state = run.cycle.step(view)
-        ig = state.ig[-1]
+        ig, label = state.ig[-1], state.label[-1]
         run.annotations += 1  # one robot motion = one (weak) annotation of A_ssl
         # (5) Store b_t = {P^a_t, V_t, G_t}; G_t is zero but at v_{t+1}, and the mask a
         #     of Eq. 5 marks that single view, so the other M - 1 outputs are not trained.
-        target, mask = weak_target(view, ig, net.n_candidates)
+        target, mask = weak_target(view, label, net.n_candidates)
         buffer.add(points, view_state, target, mask)
         # (7) Once D holds more than N samples: one Adam step on a random batch B_t
         #     with the weak loss L^w (Eqs. 4-5).
@@ -141,7 +142,8 @@ def train_sslnbv(
         run.iteration += 1
         run.wall_time_s = time.perf_counter() - clock
         row = {"iteration": run.iteration, "cycle": run.n_cycles, "view": view, "loss": loss,
-               "epsilon": run.epsilon, "ig": ig, "annotations": run.annotations,
+               "epsilon": run.epsilon, "ig": ig, "label": label,
+               "annotations": run.annotations,
                "recon_ratio": state.recon_ratio[-1] if state.recon_ratio else None,
                "eval_recon": None, "wall_time_s": run.wall_time_s}
         if cfg.eval_every and run.iteration % cfg.eval_every == 0:
@@ -257,6 +259,13 @@ class _Run(TrainingRun):
     wall_time_s: float = 0.0
 
 
+def check_label(cycle: ReconstructionCycle, label: str) -> None:
+    """The environment must measure the label the config trains on."""
+    if cycle.label != label:
+        raise ValueError(f"the environment's cycles measure the {cycle.label!r} label, the "
+                         f"config trains on {label!r}: build them with label={label!r}")
+
+
 def make_rngs(seed: int) -> tuple[dict[str, np.random.Generator], torch.Generator, int]:
     """Independent numpy generators (:data:`RNG_NAMES`), a torch generator and a
     validation seed, all derived from ``seed``."""
@@ -279,6 +288,7 @@ def _start(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
     rngs, torch_gen, val_seed = make_rngs(rng_seed)
     cycle_seed = int(rngs["env"].integers(2**63))
     cycle = env_factory(np.random.default_rng(cycle_seed))
+    check_label(cycle, cfg.label)
     m = cycle.n_candidates
     if init_checkpoint is not None:
         net = network_from_checkpoint(load_checkpoint(init_checkpoint), device)

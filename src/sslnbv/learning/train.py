@@ -9,7 +9,8 @@ from functools import partial
 from pathlib import Path
 
 from sslnbv.env.factory import CycleFactory
-from sslnbv.learning.checkpoint import load_checkpoint
+from sslnbv.files import held_directory
+from sslnbv.learning.checkpoint import CHECKPOINT_NAME, load_checkpoint
 from sslnbv.learning.config import offline_config, ssl_config
 from sslnbv.learning.offline import train_pcnbv
 from sslnbv.learning.online import train_sslnbv
@@ -18,14 +19,29 @@ from sslnbv.world.dataset import read_dataset_meta
 from sslnbv.world.scenarios import Scenario
 
 METHODS = ("sslnbv", "pcnbv")
+RUN_FILES = (CHECKPOINT_NAME, "metrics.csv")
+"""What a run directory holds."""
 
 
 def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 1,
                  iterations: int | None = None, preset: str = "paper",
                  init: Path | None = None, resume: bool = False, seed: int = 0,
                  plants: tuple[str, ...] | None = None, dataset: Path | None = None,
-                 samples: int | None = None, units: str | None = None) -> dict:
-    """Train ``method`` and return a summary (iterations, annotations, checkpoint, time)."""
+                 samples: int | None = None, units: str | None = None,
+                 label: str | None = None, precision: str | None = None,
+                 overwrite: bool = True, sensor: str | None = None) -> dict:
+    """Train ``method`` and return a summary (iterations, annotations, checkpoint, time).
+
+    ``out_dir`` is held by this process for the run (:func:`~sslnbv.files.held_directory`);
+    a run already in it is replaced only with ``overwrite`` (``sslnbv train`` passes
+    ``--overwrite``, default off) and continued with ``resume``.
+
+    ``label``: the IG label trained on; default the ``init`` checkpoint's (fine-tuning
+    keeps what the network predicts), else the config's (SSL-NBV: Eq. 2's share; PC-NBV:
+    ground-truth coverage). ``precision``: fp32, bf16 or auto (default: the config's).
+    ``sensor``: a robot driver's ``module:factory`` (:mod:`sslnbv.world.robot`) that
+    captures the views instead of the simulator.
+    """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose sslnbv or pcnbv")
     if init is not None and not Path(init).is_file():
@@ -33,8 +49,13 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     if dataset is not None:
         read_dataset_meta(dataset)  # fails clearly when it is not a dataset
     train_plants = plants or scenario.training_plants(fold)
-    factory = CycleFactory(scenario, train_plants, dataset=dataset, units=units)
     overrides: dict = {"views_per_cycle": scenario.n_views}
+    if label is None and init is not None:
+        label = load_checkpoint(init)["train_config"].get("label")
+    if label is not None:
+        overrides["label"] = label
+    if precision is not None:
+        overrides["precision"] = precision
     key = scenario.name.upper() if scenario.name.upper() in ("S1", "S2", "RW") else None
     t0 = time.perf_counter()
     trainer: Callable[..., Path]  # the trainer with its config bound
@@ -43,6 +64,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
             overrides["iterations"] = iterations
         ssl = ssl_config(preset, key, **overrides)
         total, trainer = ssl.iterations, partial(train_sslnbv, ssl)
+        cycle_label = ssl.label
     else:
         if samples is not None:
             overrides["n_samples"] = samples
@@ -51,15 +73,42 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
             overrides["epochs"] = max(1, math.ceil(iterations * off.batch_size / off.n_samples))
             off = offline_config(preset, key, **overrides)
         total, trainer = off.epochs, partial(train_pcnbv, off)
-    with progress_bar(f"training {method} on {scenario.name} fold {fold}", total) as advance:
-        def tick(row: dict) -> None:
-            if method == "sslnbv" or row.get("epoch") is not None:
-                advance()
+        cycle_label = "share" if off.label == "coverage" else off.label
+    factory = CycleFactory(scenario, train_plants, dataset=dataset, units=units,
+                           label=cycle_label, sensor=sensor)
+    with held_directory(out_dir):
+        prepare_run_dir(Path(out_dir), resume, overwrite, scenario.n_candidates)
+        factory.check_plants()
+        with progress_bar(f"training {method} on {scenario.name} fold {fold}",
+                          total) as advance:
+            def tick(row: dict) -> None:
+                if method == "sslnbv" or row.get("epoch") is not None:
+                    advance()
 
-        path = trainer(factory, out_dir, seed, init_checkpoint=init, resume=resume,
-                       progress=tick)
+            path = trainer(factory, out_dir, seed, init_checkpoint=init, resume=resume,
+                           progress=tick)
     ckpt = load_checkpoint(path)
     return {"method": method, "scenario": scenario.name, "fold": fold, "preset": preset,
-            "plants": list(train_plants), "iterations": int(ckpt.get("iteration", 0)),
+            "plants": list(train_plants), "label": ckpt["train_config"].get("label"),
+            "iterations": int(ckpt.get("iteration", 0)),
             "annotations": int(ckpt.get("annotations", 0)), "checkpoint": str(path),
             "wall_time_s": round(time.perf_counter() - t0, 2)}
+
+
+def prepare_run_dir(out_dir: Path, resume: bool, overwrite: bool, n_candidates: int) -> None:
+    """Check what ``out_dir`` holds before a run: a run to resume must have been trained on
+    ``n_candidates`` views; a run not resumed is replaced only with ``overwrite``."""
+    held = [out_dir / name for name in RUN_FILES if (out_dir / name).exists()]
+    if resume:
+        m = int(load_checkpoint(out_dir / CHECKPOINT_NAME)["n_candidates"])
+        if m != n_candidates:
+            raise ValueError(f"{out_dir / CHECKPOINT_NAME} was trained on {m} candidate views, "
+                             f"this scenario has {n_candidates}: resume with the run's "
+                             f"scenario and --views-file, or start a new run")
+    elif held and not overwrite:
+        raise FileExistsError(f"--out {out_dir} already holds a run "
+                              f"({', '.join(p.name for p in held)}): pass --resume to continue "
+                              f"it, --overwrite to replace it, or choose another --out")
+    else:
+        for path in held:
+            path.unlink()

@@ -31,8 +31,9 @@ class OraclePlanner(GreedyPlanner):
 
 @register_planner("ig-oracle")
 class IGOraclePlanner(GreedyPlanner):
-    """Greedy on the true self-supervised IG of Eq. (2): what a perfect IG predictor
-    would reach, the ceiling of SSL-NBV and PC-NBV."""
+    """Greedy on the true value of the cycle's IG label (Eq. 2's share by default; any
+    label of :mod:`sslnbv.geometry.metrics` with ``--label``): what a perfect predictor of
+    that label would reach, the ceiling of an SSL-NBV trained on it."""
 
     def score(self, view: int) -> float:
-        return self.cycle.candidate_ig(view)
+        return self.cycle.candidate_label(view)
