@@ -38,9 +38,7 @@ class PredefinedPlanner(Planner):
 
     def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
         super().reset(cycle, rng)
-        grid = getattr(getattr(cycle.source, "scenario", None), "grid_shape", None)
-        if grid is None and cycle.n_candidates == 33:
-            grid = (11, 3)
+        grid = cycle.grid_shape
         if grid is None:
             raise ValueError("the pre-defined planner needs a cylinder candidate grid "
                              "(angles x heights); custom view sets have none")

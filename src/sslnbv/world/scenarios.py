@@ -80,6 +80,11 @@ class Scenario:
         """(n_angles, n_heights) for cylinder scenarios, None for custom candidate sets."""
         return None if self.custom_views else (len(self.angles_deg), len(self.heights_m))
 
+    def grid_for(self, candidates: tuple[Pose, ...]) -> tuple[int, int] | None:
+        """:attr:`grid_shape` where it fits ``candidates`` (a dataset's own views), else None."""
+        grid = self.grid_shape
+        return grid if grid and grid[0] * grid[1] == len(candidates) else None
+
     @property
     def n_candidates(self) -> int:
         return len(self.candidates())
@@ -184,6 +189,9 @@ def read_views_file(path: str | Path) -> tuple[Pose, ...]:
     if not path.is_file():
         raise FileNotFoundError(f"views file not found: {path}")
     text = path.read_text()
+    if not text.strip():
+        raise ValueError(f"views file {path} is empty: write one pose 'x y z qx qy qz qw' per "
+                         f"line, or a JSON list of them")
     try:
         rows = _json_rows(json.loads(text)) if text.lstrip()[:1] in "[{" else _text_rows(text)
         poses = tuple(Pose(np.asarray(r[:3]), np.asarray(r[3:7])) for r in rows)

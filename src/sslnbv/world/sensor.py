@@ -57,9 +57,11 @@ class Processing:
     sor_std_ratio: float = 2.0
     """SOR threshold in standard deviations."""
 
-    def apply(self, points: np.ndarray, camera_origin_m: np.ndarray) -> np.ndarray:
+    def apply(self, points: np.ndarray, camera_origin_m: np.ndarray | None) -> np.ndarray:
+        """The filters in order; without a camera origin (a cloud merged from several
+        views, filtered once more as in section 2.3.1) the range filter is skipped."""
         p = as_cloud(points)
-        if self.range_m is not None:
+        if self.range_m is not None and camera_origin_m is not None:
             p = range_filter(p, camera_origin_m, *self.range_m)
         if self.sor_neighbors > 0:
             p = statistical_outlier_removal(p, self.sor_neighbors, self.sor_std_ratio)
@@ -91,12 +93,47 @@ class RaycastScene:
         return hit["t_hit"].numpy().reshape(camera.height_px, camera.width_px)
 
 
-def depth_to_points(depth_m: np.ndarray, camera: CameraIntrinsics, pose: Pose) -> np.ndarray:
-    """World-frame points of the pixels with a depth inside the camera's clip range."""
-    d = depth_m.reshape(-1)
-    valid = np.isfinite(d) & (d >= camera.near_m) & (d <= camera.far_m)
-    local = camera.pixel_directions()[valid] * d[valid, None]
-    return pose.transform(local)
+@dataclass(frozen=True)
+class DepthFrame:
+    """One depth image as a sensor returns it: the image, its intrinsics and the camera
+    pose (camera-to-world, optical frame) at which it was taken.
+
+    ``intrinsics`` is a :class:`CameraIntrinsics` or a (3, 3) matrix K as in a ROS
+    ``CameraInfo`` (pixel centres at integer coordinates).
+    """
+
+    depth_m: np.ndarray
+    """(h, w) depth along the optical axis in metres; inf, NaN or 0 where nothing is seen."""
+    intrinsics: CameraIntrinsics | np.ndarray
+    pose: Pose
+
+    def camera_points(self) -> np.ndarray:
+        """Camera-frame points of the pixels with a valid depth (inside the clip range of a
+        :class:`CameraIntrinsics`, positive for a K matrix)."""
+        d = np.asarray(self.depth_m, dtype=np.float64).reshape(-1)
+        cam = self.intrinsics
+        if isinstance(cam, CameraIntrinsics):
+            if d.size != cam.width_px * cam.height_px:
+                raise ValueError(f"depth image of {d.size} pixels for a "
+                                 f"{cam.width_px}x{cam.height_px} camera")
+            directions, near, far = cam.pixel_directions(), cam.near_m, cam.far_m
+        else:
+            directions, near, far = _k_directions(np.asarray(cam), self.depth_m.shape), 0.0, np.inf
+        valid = np.isfinite(d) & (d > 0) & (d >= near) & (d <= far)
+        return directions[valid] * d[valid, None]
+
+    def points(self) -> np.ndarray:
+        """World-frame points of the valid pixels."""
+        return self.pose.transform(self.camera_points())
+
+
+def _k_directions(k: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    if k.shape != (3, 3) or len(shape) != 2:
+        raise ValueError(f"need a 3x3 K and a 2-D depth image, got {k.shape} and {shape}")
+    v, u = np.mgrid[0:shape[0], 0:shape[1]]
+    x = (u.ravel() - k[0, 2]) / k[0, 0]
+    y = (v.ravel() - k[1, 2]) / k[1, 1]
+    return np.stack([x, y, np.ones(x.size)], axis=1)
 
 
 def add_noise(depth_m: np.ndarray, noise: NoiseModel, rng: np.random.Generator) -> np.ndarray:
@@ -129,16 +166,38 @@ class DepthCamera:
     processing: Processing
     noise: NoiseModel | None = None
 
-    def capture(self, scene: RaycastScene, pose: Pose,
-                rng: np.random.Generator | None = None) -> np.ndarray:
-        """P^c: the processed world-frame cloud seen from ``pose`` (may be empty)."""
+    def frame(self, scene: RaycastScene, pose: Pose,
+              rng: np.random.Generator | None = None) -> DepthFrame:
+        """The raw (noisy where the camera has noise) depth image seen from ``pose``."""
         depth = scene.depth_image(self.intrinsics, pose)
         if self.noise is not None:
             if rng is None:
                 raise ValueError("a noisy camera needs an rng (numpy Generator)")
             depth = add_noise(depth, self.noise, rng)
-        points = depth_to_points(depth, self.intrinsics, pose)
-        return self.processing.apply(points, pose.position_m)
+        return DepthFrame(depth, self.intrinsics, pose)
+
+    def capture(self, scene: RaycastScene, pose: Pose,
+                rng: np.random.Generator | None = None) -> np.ndarray:
+        """P^c: the processed world-frame cloud seen from ``pose`` (may be empty)."""
+        return self.processing.apply(self.frame(scene, pose, rng).points(), pose.position_m)
+
+
+class SimulatedCamera:
+    """The simulator as a robot sensor (:class:`sslnbv.world.robot.Sensor`): it moves
+    exactly where it is told and returns raw depth frames of a ray-cast scene."""
+
+    def __init__(self, camera: DepthCamera, scene: RaycastScene,
+                 rng: np.random.Generator | None = None) -> None:
+        self.camera, self.scene, self._rng = camera, scene, rng
+        self._pose: Pose | None = None
+
+    def move_to(self, pose: Pose) -> None:
+        self._pose = pose
+
+    def capture(self) -> DepthFrame:
+        if self._pose is None:
+            raise RuntimeError("capture before the first move_to")
+        return self.camera.frame(self.scene, self._pose, self._rng)
 
 
 def place_mesh(plant: PlantMesh, offset_m: ArrayLike, theta_deg: float) -> np.ndarray:
