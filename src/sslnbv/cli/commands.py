@@ -281,3 +281,29 @@ def bench(
         return
     for part in render_bench(result):
         console.print(part)
+
+@command
+def import_bag(
+    bag: Path = typer.Argument(..., help="A ROS 1 .bag file or a ROS 2 bag directory."),
+    frame: str = typer.Option(..., help="TF frame of the candidate views (robot base)."),
+    views_file: Path = typer.Option(..., help=VIEWS_FILE_HELP + " In --frame."),
+    out: Path = typer.Option(..., help="Dataset directory to write (replay: --dataset)."),
+    cloud_topic: str | None = typer.Option(None, help="sensor_msgs/PointCloud2 topic."),
+    depth_topic: str | None = typer.Option(None, help="sensor_msgs/Image depth topic "
+                                           "(32FC1 m or 16UC1 mm), instead of clouds."),
+    camera_info_topic: str | None = typer.Option(None, help="CameraInfo of --depth-topic."),
+    scenario: str = typer.Option("rw", help=SCENARIO_HELP + " Its filters are applied."),
+    plant: str = typer.Option("plant", help="Name of the plant in the dataset."),
+    pose: str = typer.Option("pose0", help="Name of the plant pose in the dataset."),
+    max_offset: float = typer.Option(0.05, help="Metres: captures farther from every "
+                                     "candidate view are not used."),
+) -> None:
+    """Import a ROS bag (PointCloud2 or depth + CameraInfo, /tf, /tf_static) as a dataset."""
+    from sslnbv.world.rosbag import BagTopics, bag_to_dataset
+
+    topics = BagTopics(frame, cloud_topic, depth_topic, camera_info_topic, max_offset)
+    scen = _scenario(scenario, views_file)
+    matched = bag_to_dataset(bag, out, scen, topics, plant, pose)
+    missing = sorted(set(range(scen.n_candidates)) - set(matched))
+    console.print(f"dataset written to {out}: {len(matched)} of {scen.n_candidates} views"
+                  + (f"; no capture for views {missing}" if missing else ""))

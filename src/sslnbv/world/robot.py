@@ -4,9 +4,10 @@ A driver implements two methods:
 
 - ``move_to(pose)``: bring the camera to a :class:`~sslnbv.geometry.pose.Pose`
   (camera-to-world, optical frame, in the frame of the candidate views);
-- ``capture()``: (n, 3) world-frame points, or a :class:`DepthFrame` (depth image,
-  intrinsics and the pose it was taken at) that is back-projected here; ``None`` or an
-  empty array for a dropped frame.
+- ``capture()``: (n, 3) world-frame points; or a :class:`DepthFrame` (depth image,
+  intrinsics and the pose it was really taken at), back-projected here; or a
+  :class:`CloudFrame` (camera-frame points and that pose); ``None`` or an empty array for
+  a dropped frame.
 
 Two optional methods: ``begin_cycle(plant, placement)`` is called before every cycle
 (prompt the operator to place the plant, or do nothing), and ``ground_truth()`` returns
@@ -32,7 +33,7 @@ import numpy as np
 from sslnbv.geometry.cloud import as_cloud
 from sslnbv.geometry.pose import Pose
 from sslnbv.world.scenarios import Placement, Scenario
-from sslnbv.world.sensor import DepthFrame, Processing
+from sslnbv.world.sensor import CloudFrame, DepthFrame, Processing
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +47,7 @@ class Sensor(Protocol):
 
     def move_to(self, pose: Pose) -> None: ...
 
-    def capture(self) -> np.ndarray | DepthFrame | None: ...
+    def capture(self) -> np.ndarray | DepthFrame | CloudFrame | None: ...
 
 
 def as_stored(points: np.ndarray) -> np.ndarray:
@@ -61,12 +62,12 @@ def merge_views(clouds: list[np.ndarray], processing: Processing) -> np.ndarray:
     return as_stored(processing.apply(merged, None))
 
 
-def world_points(raw: np.ndarray | DepthFrame | None, commanded: Pose
+def world_points(raw: np.ndarray | DepthFrame | CloudFrame | None, commanded: Pose
                  ) -> tuple[np.ndarray, np.ndarray]:
     """(points, camera origin) of a capture; a frame knows where it was really taken."""
     if raw is None:
         return np.zeros((0, 3)), commanded.position_m
-    if isinstance(raw, DepthFrame):
+    if isinstance(raw, DepthFrame | CloudFrame):
         return raw.points(), raw.pose.position_m
     return as_cloud(raw), commanded.position_m
 

@@ -127,6 +127,19 @@ class DepthFrame:
         return self.pose.transform(self.camera_points())
 
 
+@dataclass(frozen=True)
+class CloudFrame:
+    """A point cloud in the camera frame and the camera pose it was taken at (a ROS
+    ``PointCloud2`` with its transform)."""
+
+    camera_points_m: np.ndarray
+    pose: Pose
+
+    def points(self) -> np.ndarray:
+        """World-frame points (rows with NaN dropped)."""
+        return self.pose.transform(as_cloud(self.camera_points_m))
+
+
 def _k_directions(k: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     if k.shape != (3, 3) or len(shape) != 2:
         raise ValueError(f"need a 3x3 K and a 2-D depth image, got {k.shape} and {shape}")
