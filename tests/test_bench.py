@@ -19,7 +19,8 @@ from sslnbv.evaluation.bench import (
 )
 
 SECONDS = ("ig_prediction_pcnbv_s", "ig_prediction_voxel_s", "capture_s", "novelty_s",
-           "gemm_gflops")
+           "gemm_gflops", "gemm_gflops_bf16", "train_step_paper_s", "train_step_fast_s",
+           "iteration_fast_s")
 PER_PRESET = ("iteration_s", "train_step_s", "prediction_s", "train_gflops",
               "train_gemm_share", "prediction_gflops", "prediction_gemm_share")
 
@@ -56,6 +57,15 @@ def test_quick_json_has_every_figure(quick):
     assert all(_positive_float(t["median_s"])
                for t in quick["ig_prediction_pcnbv_by_threads"].values())
     assert "1" in quick["ig_prediction_pcnbv_by_threads"]
+    assert quick["precision"] in ("fp32", "bf16")
+    assert quick["train_step_fast_s"] == quick["train_step_s"]["fast"]
+    for p in ("paper", "fast"):
+        by = quick["train_step_s_by_precision"][p]
+        assert set(by) == {"fp32", "bf16"} and all(_positive_float(v) for v in by.values())
+        assert by[quick["precision"]] == quick["train_step_s"][p]
+    for p in PRESETS:
+        assert quick["projected_T_s"][p] == pytest.approx(50_000 * quick["iteration_s"][p])
+        assert set(quick["train_gemm_share_by_precision"][p]) == {"fp32", "bf16"}
 
 
 def test_quick_json_checks_and_scaling(quick):

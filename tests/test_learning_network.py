@@ -140,3 +140,37 @@ def test_predict_ig_keeps_mode_and_device():
     out = predict_ig(net, np.zeros((cfg.n_points, 3)), np.zeros(5, bool), CPU)
     assert out.shape == (5,) and net.training
     assert pick_device().type in ("cpu", "cuda")
+
+
+def test_bf16_prediction_ranks_the_views_as_fp32_does():
+    """bf16 autocast moves predictions by at most 2 % of their spread over the views, and
+    the best view is the same wherever fp32's top two are further apart than that."""
+    from dataclasses import replace
+
+    net, cfg = _net("fast", seed=3)
+    rng = np.random.default_rng(0)
+    agree = 0
+    for _ in range(12):
+        cloud = rng.normal(size=(cfg.n_points, 3)) * [0.1, 0.1, 0.2] + [0, 0, 0.3]
+        visited = rng.random(33) < 0.3
+        net.cfg = replace(cfg, precision="fp32")
+        p32 = predict_ig(net, cloud, visited, CPU)
+        net.cfg = replace(cfg, precision="bf16")
+        p16 = predict_ig(net, cloud, visited, CPU)
+        assert p16.dtype == np.float32
+        tol = 0.02 * (p32.max() - p32.min())
+        assert np.abs(p16 - p32).max() <= tol
+        top2 = np.sort(p32)[-2:]
+        if top2[1] - top2[0] > 2 * tol:
+            assert p16.argmax() == p32.argmax()
+            agree += 1
+    assert agree >= 6  # the check above did run
+
+
+def test_precision_names():
+    from sslnbv.learning.network import resolve_precision
+
+    assert resolve_precision("fp32", CPU) == "fp32"
+    assert resolve_precision("auto", CPU) in ("fp32", "bf16")
+    with pytest.raises(ValueError, match="fp32, bf16, auto"):
+        resolve_precision("fp16", CPU)

@@ -69,6 +69,6 @@ def test_runs_csv_round_trip_for_paired_comparisons(tmp_path):
     from sslnbv.evaluation.harness import CycleRecord, Episode, read_runs_csv, write_runs_csv
 
     records = [CycleRecord(Episode(1, r, "T3", "p", 0, r), [0, 5], [1.0, 0.4], [0.3, 0.5 + r / 10],
-                           [0.01]) for r in range(2)]
+                           [0.01], [1.0, 0.4]) for r in range(2)]
     write_runs_csv(tmp_path / "runs.csv", records)
     assert read_runs_csv(tmp_path / "runs.csv") == {(1, 0): [0.3, 0.5], (1, 1): [0.3, 0.6]}

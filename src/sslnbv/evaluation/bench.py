@@ -45,13 +45,20 @@ ITERATION_STEPS = ("predict", "choose", "capture", "measure_ig", "store", "fuse"
 """Steps 1-7 of section 2.1.1, in order."""
 
 TARGETS: dict[str, tuple[str, float | None]] = {
-    "ig_prediction_pcnbv_s": ("0.03/0.0039 s", 0.03),
+    "ig_prediction_pcnbv_s": ("0.03/0.0039 s", 0.015),
+    "train_step_paper_s": ("-", 0.8),
+    "train_step_fast_s": ("-", 0.08),
+    "iteration_fast_s": ("-", 0.15),
     "ig_prediction_voxel_s": ("22/3.19 s", 0.5),
     "capture_s": ("-", 0.1),
     "novelty_s": ("-", 0.02),
 }
 """Figure -> (the paper's CPU / GPU value, Table 1; seconds this 2-core CPU must stay
-under)."""
+under). The network figures are at the run's ``precision``."""
+PAPER_T = 50_000
+"""The paper's training iterations T, for the projected wall time of a run."""
+PRECISION_PRESETS = ("paper", "fast")
+"""Presets whose training step is also timed at the other precision."""
 
 
 # -- timing ----------------------------------------------------------------------------------
@@ -127,12 +134,16 @@ def machine_line(info: dict) -> str:
     return text + (f", GPU {info['gpu']}" if "gpu" in info else "")
 
 
-def gemm_gflops(device: str = "cpu", n: int = 2048, repeats: int = 5) -> float:
-    """This machine's float32 matrix-multiply rate through torch, GFLOP/s."""
+def gemm_gflops(device: str = "cpu", n: int = 2048, repeats: int = 5,
+                precision: str = "fp32") -> float:
+    """This machine's matrix-multiply rate through torch, GFLOP/s, in float32 or
+    bfloat16 (``precision``)."""
     import torch
 
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
     a = torch.randn(n, n, device=device, generator=torch.Generator(device).manual_seed(0))
     b = torch.randn(n, n, device=device, generator=torch.Generator(device).manual_seed(1))
+    a, b = a.to(dtype), b.to(dtype)
     sync = _sync(device)
 
     def run() -> None:
@@ -348,19 +359,40 @@ def _threads_check(net, points, visited, repeats: int, measured: dict) -> dict:
     return dict(sorted(out.items()))
 
 
-def _learning_preset(preset: str, cycle, quick: bool, repeats: int, gemm: float,
-                     device: Any, cycle_steps: dict) -> dict:
-    """Prediction, the seven steps of one iteration and a training step of ``preset``."""
+def _preset_network(preset: str, precision: str, m: int, device: Any):
+    """The config and a fresh network of ``preset`` at ``precision``."""
     import torch
 
     from sslnbv.learning.config import ssl_config
+    from sslnbv.learning.network import build_network
+
+    cfg = ssl_config(preset, network={"precision": precision})
+    return cfg, build_network(cfg.network, m, torch.device(device),
+                              torch.Generator().manual_seed(0))
+
+
+def _train_figure(preset: str, precision: str, accumulated: np.ndarray, m: int, device: Any,
+                  quick: bool, repeats: int) -> dict:
+    """:func:`bench_train_step` of a fresh ``preset`` network at ``precision``."""
+    import torch
+
+    cfg, net = _preset_network(preset, precision, m, device)
+    batch = QUICK_BATCH if quick else TRAIN_BATCH
+    buffer = _filled_buffer(cfg, m, accumulated, 2 * batch, np.random.default_rng(0))
+    return bench_train_step(net, cfg, buffer, batch, torch.device(device), repeats, quick)
+
+
+def _learning_preset(preset: str, cycle, quick: bool, repeats: int, gemm: float,
+                     device: Any, cycle_steps: dict, precision: str) -> dict:
+    """Prediction, the seven steps of one iteration and a training step of ``preset``."""
+    import torch
+
     from sslnbv.learning.exploration import epsilon_greedy
     from sslnbv.learning.losses import weak_target
-    from sslnbv.learning.network import build_network, predict_ig, sample_points
+    from sslnbv.learning.network import predict_ig, sample_points
 
-    cfg = ssl_config(preset)
     dev, m = torch.device(device), cycle.n_candidates
-    net = build_network(cfg.network, m, dev, torch.Generator().manual_seed(0))
+    cfg, net = _preset_network(preset, precision, m, dev)
     state, rng = cycle.state, np.random.default_rng(0)
     acc, view_state = state.accumulated, state.view_state
     points = sample_points(acc, cfg.network.n_points, rng)
@@ -404,8 +436,9 @@ def _learning_preset(preset: str, cycle, quick: bool, repeats: int, gemm: float,
 
 
 def bench_learning(quick: bool, repeats: int, gemm_gflops: float, device: Any,
-                   cycle=None, cycle_steps: dict | None = None) -> dict:
-    """The network figures of every preset on ``device``.
+                   cycle=None, cycle_steps: dict | None = None,
+                   precision: str = "fp32") -> dict:
+    """The network figures of every preset on ``device`` at ``precision`` (fp32 / bf16).
 
     Returns ``ig_prediction_pcnbv_s`` (paper preset, 512 points, batch 1, M = 33) and,
     per preset (a dict each): ``iteration_s`` (steps 1-7), ``iteration_steps``,
@@ -415,19 +448,32 @@ def bench_learning(quick: bool, repeats: int, gemm_gflops: float, device: Any,
     ``cycle`` defaults to :func:`bench_scene` of S1; ``cycle_steps`` (steps 3, 4, 6,
     device-independent) to :func:`bench_cycle_steps` of it. The paper network comes
     back under ``"paper_net"`` (not JSON: :func:`run_bench` reuses it and drops it).
+    ``train_step_s_by_precision`` times the :data:`PRECISION_PRESETS` steps at both
+    precisions.
     """
     import torch
 
     cycle = cycle or bench_scene(get_scenario("s1"))
     cycle_steps = cycle_steps or bench_cycle_steps(cycle, repeats)
-    per = {p: _learning_preset(p, cycle, quick, repeats, gemm_gflops, device, cycle_steps)
-           for p in PRESETS}
+    per = {p: _learning_preset(p, cycle, quick, repeats, gemm_gflops, device, cycle_steps,
+                               precision) for p in PRESETS}
+    other = "fp32" if precision == "bf16" else "bf16"
+    by_precision = {p: {precision: per[p]["train_step_s"],
+                        other: _train_figure(p, other, cycle.state.accumulated,
+                                             cycle.n_candidates, device, quick,
+                                             repeats)["seconds"]}
+                    for p in PRECISION_PRESETS}
     paper = per["paper"]
     out: dict[str, Any] = {
         "ig_prediction_pcnbv_s": paper["prediction_s"],
         "ig_prediction_pcnbv_min_s": paper["prediction_min_s"],
         "ig_prediction_pcnbv_gflops": paper["prediction_gflops"],
         "ig_prediction_pcnbv_gemm_share": paper["prediction_gemm_share"],
+        "train_step_paper_s": paper["train_step_s"],
+        "train_step_fast_s": per["fast"]["train_step_s"],
+        "iteration_fast_s": per["fast"]["iteration_s"],
+        "train_step_s_by_precision": by_precision,
+        "projected_T_s": {p: per[p]["iteration_s"] * PAPER_T for p in PRESETS},
         "paper_net": paper["_net"],
     }
     if torch.device(device).type == "cpu":
@@ -502,12 +548,13 @@ def checks(result: dict) -> dict:
 
 
 def run_bench(quick: bool = False, device: str | None = None,
-              threads: int | None = None) -> dict:
+              threads: int | None = None, precision: str = "auto") -> dict:
     """Every figure of the speed table (``quick``: fewer trials, smaller scaling sizes,
     a 320x240 camera, training batch :data:`QUICK_BATCH`, :data:`QUICK_THREADS` threads).
 
     ``device``: also run the table on this torch device; default CUDA where available.
     ``threads``: torch threads for the run (default: torch's own, restored afterwards).
+    ``precision``: of the network figures (``auto``: bf16 where the hardware has it).
     Returns one JSON-ready dict (see ``sslnbv bench --json``).
     """
     import torch
@@ -515,13 +562,15 @@ def run_bench(quick: bool = False, device: str | None = None,
     default_threads = torch.get_num_threads()
     try:
         return _run_bench(quick, device, threads or (QUICK_THREADS if quick else
-                                                     default_threads))
+                                                     default_threads), precision)
     finally:
         torch.set_num_threads(default_threads)
 
 
-def _run_bench(quick: bool, device: str | None, threads: int) -> dict:
+def _run_bench(quick: bool, device: str | None, threads: int, precision: str) -> dict:
     import torch
+
+    from sslnbv.learning.network import resolve_precision
 
     torch.set_num_threads(threads)
     start = time.perf_counter()
@@ -538,11 +587,14 @@ def _run_bench(quick: bool, device: str | None, threads: int) -> dict:
         s1 = replace(s1, camera=CameraIntrinsics(width_px=320, height_px=240))
     cycle = bench_scene(s1)
     lap("scene")
-    out: dict[str, Any] = {"machine": machine(), "quick": quick,
+    cpu_precision = resolve_precision(precision, torch.device("cpu"))
+    n_gemm = 1024 if quick else 2048
+    out: dict[str, Any] = {"machine": machine(), "quick": quick, "precision": cpu_precision,
                            "camera": f"{s1.camera.width_px}x{s1.camera.height_px}",
                            "plant": BENCH_PLANT, "repeats": repeats,
-                           "gemm_gflops": gemm_gflops(n=1024 if quick else 2048,
-                                                      repeats=repeats)}
+                           "gemm_gflops": gemm_gflops(n=n_gemm, repeats=repeats),
+                           "gemm_gflops_bf16": gemm_gflops(n=n_gemm, repeats=repeats,
+                                                           precision="bf16")}
     steps = bench_cycle_steps(cycle, repeats)
     out["capture_s"] = steps["capture"]
     out["capture_points"] = steps["points_view"]
@@ -557,7 +609,11 @@ def _run_bench(quick: bool, device: str | None, threads: int) -> dict:
     # numba's OpenMP layer shares torch's libgomp: its parallel kernels (the voxel map)
     # reset torch's thread count, so it is set again before every torch figure.
     torch.set_num_threads(threads)
-    out.update(bench_learning(quick, repeats, out["gemm_gflops"], "cpu", cycle, steps))
+    gemm = out["gemm_gflops_bf16" if cpu_precision == "bf16" else "gemm_gflops"]
+    out.update(bench_learning(quick, repeats, gemm, "cpu", cycle, steps, cpu_precision))
+    out["train_gemm_share_by_precision"] = {
+        p: {k: out["train_gflops"][p] / out[key] for k, key in
+            (("fp32", "gemm_gflops"), ("bf16", "gemm_gflops_bf16"))} for p in PRESETS}
     net = out.pop("paper_net")
     lap("learning")
     torch.set_num_threads(threads)
@@ -568,10 +624,12 @@ def _run_bench(quick: bool, device: str | None, threads: int) -> dict:
         device = "cuda" if torch.cuda.is_available() else None
     if device and device != "cpu":
         torch.set_num_threads(threads)
-        gemm = gemm_gflops(device, 4096, repeats)
-        out["cuda"] = {"device": device, "gemm_gflops": gemm,
+        gpu_precision = resolve_precision(precision, torch.device(device))
+        gemm = gemm_gflops(device, 4096, repeats, gpu_precision)
+        out["cuda"] = {"device": device, "gemm_gflops": gemm, "precision": gpu_precision,
                        "ig_prediction_voxel_s": bench_voxel(cycle, 33, repeats, device)["seconds"],
-                       **bench_learning(quick, repeats, gemm, device, cycle, steps)}
+                       **bench_learning(quick, repeats, gemm, device, cycle, steps,
+                                        gpu_precision)}
         del out["cuda"]["paper_net"]
         lap("cuda")
     out["checks"] = checks(out)
@@ -616,8 +674,9 @@ def render_bench(result: dict) -> list:
     cuda = result.get("cuda")
     quick = ("\n--quick: 320x240 camera, fewer trials, training batch "
              f"{QUICK_BATCH}: not the table's figures") if result["quick"] else ""
-    head = Text(f"{machine_line(result['machine'])}\nfloat32 GEMM: "
-                f"{result['gemm_gflops']:.1f} GFLOP/s CPU"
+    head = Text(f"{machine_line(result['machine'])}\nnetwork figures in "
+                f"{result['precision']}; GEMM fp32 {result['gemm_gflops']:.0f} / bf16 "
+                f"{result['gemm_gflops_bf16']:.0f} GFLOP/s CPU"
                 + (f", {cuda['gemm_gflops']:.0f} GFLOP/s GPU" if cuda else "")
                 + f"; bench took {result['bench_s']:.0f} s{quick}")
     table = Table(title="Speed, 33 candidates: median of trials after warm-up",
@@ -640,6 +699,9 @@ def render_bench(result: dict) -> list:
     for n, t in result.get("ig_prediction_pcnbv_by_threads", {}).items():
         table.add_row(f"  at {n} torch thread{'s' * (n != '1')}", _ms(t["median_s"]),
                       *gpu_cols, "", "", "", "")
+    row("train N=32, paper", "train_step_paper_s")
+    row("train N=32, fast", "train_step_fast_s")
+    row("iteration, fast", "iteration_fast_s")
     row("Voxel-NBV IG, 3 mm", "ig_prediction_voxel_s")
     row(f"capture {result['camera']}", "capture_s")
     row("Eq. 2 IG 30k vs 100k", "novelty_s")
@@ -669,4 +731,16 @@ def render_bench(result: dict) -> list:
     voxel.add_column("ms")
     for c, t in sc["voxel_s_by_candidates"].items():
         voxel.add_row(c, _ms(t))
-    return [head, table, steps, growth, voxel]
+    precision = Table(title=f"Training step by precision, and T = {PAPER_T:,} iterations",
+                      box=box.SIMPLE)
+    for col in ("preset", "fp32 ms", "bf16 ms", "GFLOP/step", "of fp32 / bf16 GEMM",
+                "T iterations, h"):
+        precision.add_column(col)
+    for p in PRESETS:
+        by = result["train_step_s_by_precision"].get(p, {})
+        share = result["train_gemm_share_by_precision"][p]
+        precision.add_row(p, _ms(by.get("fp32")), _ms(by.get("bf16")),
+                          f"{result['train_gflop'][p]:.1f}",
+                          f"{share['fp32']:.0%} / {share['bf16']:.0%}",
+                          f"{result['projected_T_s'][p] / 3600:.1f}")
+    return [head, table, precision, steps, growth, voxel]

@@ -46,9 +46,10 @@ class CycleRecord:
     episode: Episode
     views: list[int] = field(default_factory=list)
     ig: list[float] = field(default_factory=list)
-    label: list[float] = field(default_factory=list)
     recon_ratio: list[float] = field(default_factory=list)
     plan_time_s: list[float] = field(default_factory=list)
+    label: list[float] = field(default_factory=list)
+    """The cycle's IG label of each view (equal to ``ig`` for Eq. 2's share)."""
 
 
 def plan_episodes(scenario: Scenario, folds: dict[int, tuple[str, ...]], reps: int, seed: int,

@@ -43,6 +43,11 @@ class NetworkConfig:
     """MLP2: fully connected hidden widths; a last layer of width M is appended."""
     batchnorm: bool = True
     """BatchNorm before each hidden ReLU, as in the public PyTorch port of PC-NBV."""
+    precision: str = "fp32"
+    """Arithmetic of training and prediction alike: ``fp32`` (the paper's), ``bf16``
+    (autocast: matrix products in bfloat16, weights, BatchNorm statistics and the loss in
+    fp32) or ``auto`` (bf16 where the CPU has AMX or AVX512-BF16, or on a CUDA GPU with
+    bf16 support; else fp32)."""
 
 
 @dataclass(frozen=True)
@@ -71,9 +76,6 @@ class SSLConfig:
     label: str = "share"
     """The measured IG the network learns (step 4): ``share`` is Eq. 2, the paper's; any
     label of :data:`sslnbv.geometry.metrics.LABELS` (``count``, ``log_count``, ...)."""
-    precision: str = "fp32"
-    """Arithmetic of training and prediction: ``fp32``, ``bf16`` (autocast; master weights
-    stay fp32) or ``auto`` (bf16 where the CPU has AMX / AVX512-BF16, or on a GPU)."""
     iterations: int = 50_000
     """T: training iterations (robot motions), section 2.2.3 / 4.3.3."""
     views_per_cycle: int = 10
@@ -123,8 +125,6 @@ class OfflineConfig:
     """PC-NBV's strong label: ``coverage``, the share of the ground-truth surface P^o a
     view adds (Zeng et al.; it needs complete plant models), or a self-supervised label
     of :data:`sslnbv.geometry.metrics.LABELS` (``share`` is Eq. 2)."""
-    precision: str = "fp32"
-    """As :attr:`SSLConfig.precision`."""
     n_samples: int = 8000
     """F: training samples, each labelled for all M views (S1: 8000, RW: 1920)."""
     views_per_cycle: int = 10
@@ -151,7 +151,7 @@ class OfflineConfig:
 
 
 _FAST_NET = {"n_points": 256, "knn": 8, "growth": 8, "prep_channels": 16, "mlp1": (256, 256),
-             "mlp2": (256, 128, 64)}
+             "mlp2": (256, 128, 64), "precision": "auto"}
 _TINY_NET = {"n_points": 32, "knn": 4, "growth": 4, "dense_layers": 2, "n_blocks": 2,
              "prep_channels": 8, "mlp1": (32, 32), "mlp2": (32, 16)}
 
@@ -171,8 +171,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                  "batch_size": 4, "eval_every": 0, "eval_cycles": 2, "checkpoint_every": 6},
     },
 }
-"""Named overrides per config kind: ``paper`` (the defaults), ``fast`` (CPU runs) and
-``tiny`` (tests; trains in seconds)."""
+"""Named overrides per config kind: ``paper`` (the defaults), ``fast`` (CPU runs; bf16
+where the hardware has it) and ``tiny`` (tests; trains in seconds)."""
 
 SCENARIOS: dict[str, dict[str, dict[str, Any]]] = {
     "ssl": {

@@ -17,11 +17,14 @@ PyTorch port adds the BatchNorm); the attention convs have ReLU but no BatchNorm
 last MLP1 layer and the output layer are linear, as in the original TensorFlow code.
 
 Features are kept channels-last, ``(B, N, C)``, so every 1x1 conv is one ``nn.Linear``
-matmul over all points.
+matmul over all points. Every product goes through ``F.linear`` with its bias, so under
+bf16 autocast (``NetworkConfig.precision``) activations stay bfloat16 from layer to layer
+instead of being promoted back to fp32 by an fp32 bias.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -29,6 +32,7 @@ from typing import TypeVar, cast
 
 import numpy as np
 import torch
+import torch.nn.functional as F  # noqa: N812 - the usual name
 from torch import nn
 
 from sslnbv.learning.config import NetworkConfig
@@ -39,6 +43,28 @@ M = TypeVar("M", bound=nn.Module)
 def pick_device() -> torch.device:
     """CUDA if available, else CPU."""
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+PRECISIONS = ("fp32", "bf16", "auto")
+
+
+@functools.cache
+def bf16_is_fast(device: torch.device) -> bool:
+    """Whether ``device`` multiplies bfloat16 matrices natively: AMX or AVX512-BF16 on
+    the CPU (torch's own CPU capability checks), bf16 tensor cores on CUDA."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """``fp32`` or ``bf16`` for ``precision`` (one of :data:`PRECISIONS`) on ``device``."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"unknown precision {precision!r}; choose one of "
+                         f"{', '.join(PRECISIONS)}")
+    if precision == "auto":
+        return "bf16" if bf16_is_fast(device) else "fp32"
+    return precision
 
 
 @contextmanager
@@ -158,13 +184,15 @@ class DenseEdgeConv(nn.Module):
         idx = knn_indices(x, self.k)
         convs = cast(list[_LinearBlock], list(self.convs))
         w, b = convs[0].linear.weight, convs[0].linear.bias
-        per_point = x @ (w[:, :c] - w[:, c:]).T + b  # (B, N, g)
-        zs = [convs[0].post(gather_neighbours(x @ w[:, c:].T, idx) + per_point.unsqueeze(2))]
+        per_point = F.linear(x, w[:, :c] - w[:, c:], b)  # (B, N, g)
+        zs = [convs[0].post(gather_neighbours(F.linear(x, w[:, c:]), idx)
+                            + per_point.unsqueeze(2))]
         for conv in convs[1:]:
             w, b = conv.linear.weight, conv.linear.bias
             n_new = len(zs) * self.growth
-            centre_term = (x @ w[:, n_new:].T + b).unsqueeze(2)  # (B, N, 1, g)
-            zs.insert(0, conv.post(torch.cat(zs, dim=-1) @ w[:, :n_new].T + centre_term))
+            centre_term = F.linear(x, w[:, n_new:], b).unsqueeze(2)  # (B, N, 1, g)
+            zs.insert(0, conv.post(F.linear(torch.cat(zs, dim=-1), w[:, :n_new])
+                                   + centre_term))
         return torch.cat([*(z.amax(dim=2) for z in zs), x], dim=-1)
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
@@ -223,8 +251,9 @@ class SelfAttention(nn.Module):
         f, g, h = (torch.relu(_split_linear(conv, per_point, shared))
                    for conv in (self.f, self.g, self.h))
         beta = torch.softmax(g @ f.transpose(1, 2), dim=-1)  # (B, N, N)
+        attended = beta @ h
         x = torch.cat([per_point, shared.expand(-1, per_point.shape[1], -1)], dim=-1)
-        return self.gamma * (beta @ h) + x
+        return self.gamma.to(attended.dtype) * attended + x.to(attended.dtype)
 
 
 def _split_linear(layer: nn.Linear, per_point: torch.Tensor,
@@ -232,7 +261,7 @@ def _split_linear(layer: nn.Linear, per_point: torch.Tensor,
     """``layer(per_point ++ tile(shared))`` without tiling: (B, N, C - S), (B, 1, S)."""
     c = per_point.shape[-1]
     w = layer.weight
-    return per_point @ w[:, :c].T + (shared @ w[:, c:].T + layer.bias)
+    return F.linear(per_point, w[:, :c]) + F.linear(shared, w[:, c:], layer.bias)
 
 
 def _mlp(widths: list[int], bn: bool, last_linear: bool) -> nn.Sequential:
@@ -253,11 +282,15 @@ class PCNBVNet(nn.Module):
         Widths and sizes.
     n_candidates : int
         M, the number of candidate views.
+
+    ``cfg.precision`` is resolved for the device of the input; predictions are fp32
+    either way.
     """
 
     def __init__(self, cfg: NetworkConfig, n_candidates: int) -> None:
         super().__init__()
         self.cfg, self.n_candidates = cfg, n_candidates
+        resolve_precision(cfg.precision, torch.device("cpu"))  # a bad name fails here
         self.features = FeatureExtractor(cfg)
         c0 = self.features.out_channels
         c1 = 2 * c0 + n_candidates
@@ -266,12 +299,15 @@ class PCNBVNet(nn.Module):
         self.mlp2 = _mlp([cfg.mlp1[-1], *cfg.mlp2, n_candidates], cfg.batchnorm, True)
 
     def forward(self, points: torch.Tensor, view_state: torch.Tensor) -> torch.Tensor:
-        """points : (B, N, 3), view_state : (B, M) -> predicted IG G_hat : (B, M)."""
-        f0 = self.features(points)
-        g0 = f0.amax(dim=1, keepdim=True)
-        f2 = self.attention(f0, torch.cat([g0, view_state.unsqueeze(1)], dim=-1))
-        g1 = self.mlp1(f2).amax(dim=1)
-        return self.mlp2(g1)
+        """points : (B, N, 3), view_state : (B, M) -> predicted IG G_hat : (B, M), fp32."""
+        bf16 = resolve_precision(self.cfg.precision, points.device) == "bf16"
+        with torch.autocast(points.device.type, torch.bfloat16, enabled=bf16):
+            f0 = self.features(points)
+            g0 = f0.amax(dim=1, keepdim=True)
+            f2 = self.attention(f0, torch.cat([g0, view_state.unsqueeze(1).to(g0.dtype)],
+                                              dim=-1))
+            g1 = self.mlp1(f2).amax(dim=1)
+            return self.mlp2(g1).float()
 
 
 def init_weights(net: M, generator: torch.Generator) -> M:
