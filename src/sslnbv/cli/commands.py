@@ -29,6 +29,18 @@ def _csv(text: str | None) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()] if text else []
 
 
+def _validate(units: str | None = None, **counts: tuple[int | None, int]) -> None:
+    """Fail before any work on a bad ``--units`` or a count under its minimum, given as
+    ``option=(value, minimum)`` (a value of None was not given)."""
+    from sslnbv.world.meshfile import UNIT_SCALE_M
+
+    if units is not None and units not in UNIT_SCALE_M:
+        raise ValueError(f"--units must be one of {', '.join(UNIT_SCALE_M)}, got {units!r}")
+    for option, (value, low) in counts.items():
+        if value is not None and value < low:
+            raise ValueError(f"--{option} must be at least {low}, got {value}")
+
+
 @command
 def plants(
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
@@ -39,6 +51,8 @@ def plants(
 ) -> None:
     """List the built-in plant models (T1-T10 tomato, P1-P3 pepper)."""
     from sslnbv.world.plants import list_plants
+
+    _validate(reps=(reps, 1), workers=(workers, 0), seed=(seed, 0))
 
     rows = list_plants()
     report = None
@@ -82,6 +96,7 @@ def scan(
     from sslnbv.geometry.cloud import write_ply
     from sslnbv.world.scenarios import Placement
 
+    _validate(units, seed=(seed, 0))
     scen = _scenario(scenario, views_file)
     try:
         dx, dy, theta = (float(x) for x in pose.split(","))
@@ -89,11 +104,14 @@ def scan(
     except ValueError:
         raise ValueError("--pose needs DX,DY,THETA_DEG and --views integers, "
                          "e.g. --pose 0.02,-0.04,40 --views 0,11,22") from None
-    if not indices:
-        raise ValueError("--views needs at least one view index")
+    _check_views(indices, scen.n_candidates)
+    if out is not None and out.is_dir():
+        raise IsADirectoryError(f"--out {out} is a folder; give a PLY file name, e.g. "
+                                f"{out / 'fused.ply'}")
     base = np.asarray(scen.plant_base_m)
     placement = Placement((base[0] + dx, base[1] + dy, base[2]), theta)
     factory = CycleFactory(scen, (plant,), units=units, sensor=sensor)
+    factory.check_plants(placement)
     cycle = factory.simulate(plant, placement, np.random.default_rng(seed))
     state = cycle.reset(indices[0])
     for v in indices[1:]:
@@ -111,6 +129,15 @@ def scan(
         console.print(f"fused cloud: {result['points']} points")
 
 
+def _check_views(indices: list[int], n_candidates: int) -> None:
+    if not indices:
+        raise ValueError("--views needs at least one view index")
+    bad = [v for v in indices if not 0 <= v < n_candidates]
+    if bad:
+        raise ValueError(f"--views {','.join(map(str, bad))} out of range: the scenario has "
+                         f"views 0..{n_candidates - 1}")
+
+
 @command
 def collect(
     scenario: str = typer.Option("s1", help=SCENARIO_HELP),
@@ -123,18 +150,22 @@ def collect(
 ) -> None:
     """Write a pre-collected dataset: every candidate view of every plant pose."""
     from sslnbv.env.factory import CycleFactory
+    from sslnbv.files import held_directory
     from sslnbv.world.dataset import collect_dataset, default_placements
 
+    _validate(units, poses=(poses, 1), seed=(seed, 0))
     scen = _scenario(scenario, views_file)
     rng = np.random.default_rng(seed)
     factory = CycleFactory(scen, tuple(_csv(plants_)), units=units)
-    sources = {}
-    for plant in factory.plants:
-        name = Path(plant).stem if Path(plant).suffix else plant
-        for placement in default_placements(scen, poses, rng):
-            sources[(name, placement.label())] = factory.source(plant, placement, rng)
-    with progress_bar("collecting views", len(sources) * scen.n_candidates) as advance:
-        collect_dataset(out, scen, sources, on_view=advance)
+    with held_directory(out):
+        factory.check_plants()
+        sources = {}
+        for plant in factory.plants:
+            name = Path(plant).stem if Path(plant).suffix else plant
+            for placement in default_placements(scen, poses, rng):
+                sources[(name, placement.label())] = factory.source(plant, placement, rng)
+        with progress_bar("collecting views", len(sources) * scen.n_candidates) as advance:
+            collect_dataset(out, scen, sources, on_view=advance)
     console.print(f"dataset written to {out} ({len(sources)} plant poses)")
 
 
@@ -159,17 +190,20 @@ def evaluate(
     json_out: bool = typer.Option(False, "--json", help="Print summary.json on stdout."),
     label: str | None = typer.Option(None, help=LABEL_HELP + " The label ig-oracle "
                                      "maximises; default: the checkpoint's, else share."),
+    allow_seen_plants: bool = typer.Option(False, help="Evaluate a checkpoint on plants it "
+                                           "was trained on (refused otherwise)."),
     sensor: str | None = typer.Option(None, help=SENSOR_HELP),
 ) -> None:
     """Reconstruction cycles with one planner over the K-fold test sets."""
     from sslnbv.evaluation.crossval import evaluate_planner
 
+    _validate(units, reps=(reps, 1), workers=(workers, 0), seed=(seed, 0))
     summary = evaluate_planner(
         scenario=_scenario(scenario, views_file), planner=planner, out_dir=out,
         checkpoint=checkpoint, folds=[int(f) for f in _csv(folds)] or None, reps=reps,
         plants=tuple(_csv(plants_)) or None, dataset=dataset, seed=seed,
         workers=workers or None, units=units, compare=[Path(d) for d in _csv(compare)],
-        label=label, sensor=sensor)
+        label=label, allow_seen_plants=allow_seen_plants, sensor=sensor)
     if json_out:
         emit_json(summary)
     else:
@@ -204,6 +238,7 @@ def train(
     preset: str = typer.Option("paper", help="paper, fast (CPU) or tiny (tests)."),
     init: Path | None = typer.Option(None, help="Start from this checkpoint (fine-tuning)."),
     resume: bool = typer.Option(False, help="Continue the run in --out where it stopped."),
+    overwrite: bool = typer.Option(False, help="Replace the run already in --out."),
     out: Path = typer.Option(..., help="Run directory: checkpoint.pt and metrics.csv."),
     seed: int = typer.Option(0, help="Seed of the run."),
     plants_: str | None = typer.Option(None, "--plants", help="Training plants instead of "
@@ -223,11 +258,15 @@ def train(
     """Train SSL-NBV online or PC-NBV offline on a fold's training plants."""
     from sslnbv.learning.train import train_method
 
+    _validate(units, iterations=(iterations, 1), samples=(samples, 1), seed=(seed, 0))
+    if resume and overwrite:
+        raise ValueError("--resume continues the run in --out, --overwrite replaces it: "
+                         "choose one")
     result = train_method(
         method=method, scenario=_scenario(scenario, views_file), fold=fold,
         iterations=iterations, preset=preset, init=init, resume=resume, out_dir=out,
         seed=seed, plants=tuple(_csv(plants_)) or None, dataset=dataset, samples=samples,
-        units=units, label=label, precision=precision, sensor=sensor)
+        units=units, label=label, precision=precision, overwrite=overwrite, sensor=sensor)
     if json_out:
         emit_json(result)
     else:
@@ -248,6 +287,8 @@ def experiment(
     """Run a whole experiment of the paper: training, every planner, report.md."""
     from sslnbv.evaluation.experiment import run_experiment
 
+    _validate(workers=(workers, 0), seed=(seed, 0))
+
     report = run_experiment(name, out, budget, seed, workers or None, init)
     console.print(f"report written to {report}")
 
@@ -260,6 +301,8 @@ def demo(
     """A short online SSL-NBV run on simulated tomatoes, evaluated against baselines."""
     from sslnbv.evaluation.experiment import run_experiment
 
+    _validate(seed=(seed, 0))
+
     report = run_experiment("s1", out, "demo", seed)
     console.print(report.read_text())
     console.print(f"report written to {report}")
@@ -270,17 +313,22 @@ def bench(
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
     quick: bool = typer.Option(False, help="A fast smoke run (smaller camera, fewer trials)."),
     threads: int = typer.Option(0, help="Torch threads (0: torch's default; --quick: 1)."),
+    precision: str = typer.Option("auto", help="Network figures in fp32, bf16 or auto "
+                                  "(bf16 where the hardware has it)."),
 ) -> None:
     """The speed table: IG prediction per planner, capture, novelty, an iteration, a
     training step, against this machine's GEMM rate (Table 1)."""
     from sslnbv.evaluation.bench import render_bench, run_bench
 
-    result = run_bench(quick=quick, threads=threads or None)
+    _validate(threads=(threads, 0))
+
+    result = run_bench(quick=quick, threads=threads or None, precision=precision)
     if json_out:
         emit_json(result)
         return
     for part in render_bench(result):
         console.print(part)
+
 
 @command
 def import_bag(

@@ -8,7 +8,10 @@ from pathlib import Path
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import CycleRecord, plan_episodes, run_episodes, write_results
-from sslnbv.learning.checkpoint import checkpoint_label
+from sslnbv.learning.checkpoint import checkpoint_label, load_checkpoint
+from sslnbv.planners.base import check_planner
+from sslnbv.world.dataset import read_dataset_meta
+from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Scenario
 
 
@@ -28,7 +31,7 @@ def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
                      dataset: Path | None = None, seed: int = 0, workers: int | None = None,
                      units: str | None = None, compare: list[Path] | None = None,
                      label: str | None = None, sensor: str | None = None,
-                     on_done=None) -> dict:
+                     allow_seen_plants: bool = False, on_done=None) -> dict:
     """Run ``reps`` cycles per fold and write the results (``summary.json``, ``runs.csv``,
     ``recon_ratio.png``).
 
@@ -37,16 +40,25 @@ def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
     column ``label``) and the one ``ig-oracle`` maximises; default: the checkpoint's
     training label, else Eq. 2's ``share``. ``sensor``: a robot driver's
     ``module:factory`` (:mod:`sslnbv.world.robot`) capturing the views, in one process.
+    A checkpoint trained on one of its fold's test plants is refused unless
+    ``allow_seen_plants`` (a deliberate check on training plants).
     """
     from sslnbv.progress import progress_bar
 
+    check_planner(planner)
+    if dataset is not None:
+        read_dataset_meta(dataset)  # fails clearly when it is not a dataset
     sets = fold_sets(scenario, folds, plants)
     all_plants = tuple(sorted({p for s in sets.values() for p in s}))
+    if checkpoint and not allow_seen_plants:
+        for fold, test in sets.items():
+            check_unseen(Path(str(checkpoint).format(fold=fold)), test)
     if label is None:
         label = checkpoint_label(Path(str(checkpoint).format(fold=next(iter(sets))))
                                  ) if checkpoint else "share"
     factory = CycleFactory(scenario, all_plants, dataset=dataset, units=units, label=label,
                            sensor=sensor)
+    factory.check_plants()
     episodes = plan_episodes(scenario, sets, reps, seed, dataset)
     t0 = time.perf_counter()
     records: list[CycleRecord] = []
@@ -65,6 +77,17 @@ def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
 
         plot_recon_curves([summary, *load_summaries(compare)], Path(out_dir) / "compare.png")
     return summary
+
+
+def check_unseen(checkpoint: Path, test_plants: tuple[str, ...]) -> None:
+    """Refuse a checkpoint whose network saw one of ``test_plants`` in training (its
+    provenance; checkpoints without one cannot be checked)."""
+    seen = set(load_checkpoint(checkpoint).get("provenance", {}).get("plants_seen", []))
+    overlap = sorted(seen & {plant_label(p) for p in test_plants})
+    if overlap:
+        raise ValueError(f"{checkpoint} was trained on {', '.join(overlap)}, a test plant "
+                         f"here: evaluate it on plants it never saw, or pass "
+                         f"--allow-seen-plants for a deliberate check")
 
 
 def load_summaries(dirs: list[Path]) -> list[dict]:

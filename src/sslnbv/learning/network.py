@@ -30,6 +30,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import TypeVar, cast
 
+import numba
 import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812 - the usual name
@@ -135,16 +136,42 @@ def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
 
     x : (B, N, C) -> (B, N, k) long, in no particular order (every use takes the max over
     the neighbours). No gradient flows through the choice, so no graph is kept for it.
-    On the CPU the choice is NumPy's ``argpartition``: ``topk`` took 2.2 ms for one
-    512 x 512 distance matrix at one thread, ``argpartition`` 0.8 ms.
+    On the CPU the choice is :func:`smallest_k`, one pass over each row: for a batch of
+    32 distance matrices of 256 x 256 at one thread NumPy's ``argpartition`` took 10 ms,
+    ``topk`` 21 ms.
     """
     with torch.no_grad():
-        dist = torch.cdist(x, x)
+        dist = torch.cdist(x.float(), x.float())
         dist.diagonal(dim1=-2, dim2=-1).fill_(torch.inf)  # not its own neighbour
         if dist.device.type == "cpu":
-            idx = np.argpartition(dist.numpy(), k - 1, axis=-1)[..., :k]
-            return torch.from_numpy(np.ascontiguousarray(idx))
+            b, n, _ = dist.shape
+            idx = smallest_k(dist.numpy().reshape(b * n, n), k)
+            return torch.from_numpy(idx).reshape(b, n, k)
         return dist.topk(k, dim=-1, largest=False, sorted=False).indices
+
+
+@numba.njit(cache=True)
+def smallest_k(rows: np.ndarray, k: int) -> np.ndarray:
+    """Column indices of the k smallest values of every row, (R, n) -> (R, k) int64.
+
+    An insertion into a sorted list of k: most values lose the one comparison with the
+    current k-th smallest, so a row costs about n comparisons.
+    """
+    out = np.empty((rows.shape[0], k), dtype=np.int64)
+    best = np.empty(k, dtype=rows.dtype)
+    for r in range(rows.shape[0]):
+        row, idx = rows[r], out[r]
+        for j in range(k):
+            best[j] = np.inf
+        for c in range(rows.shape[1]):
+            v = row[c]
+            if v < best[k - 1]:
+                j = k - 1
+                while j > 0 and best[j - 1] > v:
+                    best[j], idx[j] = best[j - 1], idx[j - 1]
+                    j -= 1
+                best[j], idx[j] = v, c
+    return out
 
 
 def gather_neighbours(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:

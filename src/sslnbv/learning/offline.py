@@ -10,7 +10,7 @@ strong loss L^s (Eq. 3). Checkpoints use the SSL-NBV format (method ``"pcnbv"``)
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +60,7 @@ def train_pcnbv(
     resume: bool = False,
     progress: Progress | None = None,
     device: torch.device | None = None,
+    provenance: dict[str, Any] | None = None,
 ) -> Path:
     """Collect F strongly labelled samples, then train PC-NBV offline with L^s (Eq. 3).
 
@@ -72,6 +73,8 @@ def train_pcnbv(
     device = device or pick_device()
     run = _resume(cfg, out_dir, device) if resume else _start(
         cfg, env_factory, rng_seed, init_checkpoint, device)
+    if provenance is not None:  # what the network was trained on: scenario, plants, label
+        run.provenance = provenance
     metrics = MetricsLog(out_dir / "metrics.csv", METRIC_COLUMNS,
                          keep_until=run.iteration if resume else None)
     clock = time.perf_counter() - run.wall_time_s
@@ -159,6 +162,7 @@ class _Run(TrainingRun):
     iteration: int = 0
     annotations: int = 0
     wall_time_s: float = 0.0
+    provenance: dict[str, Any] = field(default_factory=dict)
 
 
 def _start(cfg: OfflineConfig, env_factory: EnvFactory, rng_seed: int,
@@ -186,7 +190,8 @@ def _resume(cfg: OfflineConfig, out_dir: Path, device: torch.device) -> _Run:
     extra = ckpt["extra"]
     return _Run(net, optimizer, scheduler, buffer, rngs, torch_gen, extra["rng_seed"],
                 extra["val_seed"], extra["samples"], extra["next_checkpoint"], extra["epoch"],
-                ckpt["iteration"], ckpt["annotations"], ckpt["wall_time_s"])
+                ckpt["iteration"], ckpt["annotations"], ckpt["wall_time_s"],
+                provenance=ckpt.get("provenance", {}))
 
 
 def _payload(run: _Run, cfg: OfflineConfig) -> dict[str, Any]:
@@ -197,7 +202,7 @@ def _payload(run: _Run, cfg: OfflineConfig) -> dict[str, Any]:
         "scheduler": None if run.scheduler is None else run.scheduler.state_dict(),
         "buffer": run.buffer.state_dict(), "rng": rng_states(run.rngs, run.torch_gen),
         "iteration": run.iteration, "epsilon": 0.0, "annotations": run.annotations,
-        "wall_time_s": run.wall_time_s,
+        "wall_time_s": run.wall_time_s, "provenance": run.provenance,
         "extra": {"rng_seed": run.rng_seed, "val_seed": run.val_seed, "samples": run.samples,
                   "next_checkpoint": run.next_checkpoint, "epoch": run.epoch},
     }

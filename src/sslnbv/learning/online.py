@@ -12,7 +12,7 @@ import csv
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +51,9 @@ Progress = Callable[[dict[str, Any]], None]
 """Called with each metrics row."""
 
 METRIC_COLUMNS = ("iteration", "cycle", "view", "loss", "epsilon", "ig", "label",
-                  "annotations", "recon_ratio", "eval_recon", "wall_time_s")
+                  "annotations", "recon_ratio", "eval_recon", "faults", "wall_time_s")
+"""``faults``: captures of the iteration that raised, returned nothing or NaN / inf points
+(:meth:`ReconstructionCycle.capture`); the run goes on."""
 RNG_NAMES = ("env", "act", "replay")
 """The numpy generators of a run: cycles and start views; sampling and exploration;
 replay batches."""
@@ -66,6 +68,7 @@ def train_sslnbv(
     resume: bool = False,
     progress: Progress | None = None,
     device: torch.device | None = None,
+    provenance: dict[str, Any] | None = None,
 ) -> Path:
     """Train SSL-NBV online for ``cfg.iterations`` iterations (section 2.1.1).
 
@@ -100,6 +103,8 @@ def train_sslnbv(
     device = device or pick_device()
     run = _resume(cfg, env_factory, out_dir, device) if resume else _start(
         cfg, env_factory, rng_seed, init_checkpoint, device)
+    if provenance is not None:  # what the network was trained on: scenario, plants, label
+        run.provenance = provenance
     metrics = MetricsLog(out_dir / "metrics.csv", METRIC_COLUMNS,
                          keep_until=run.iteration if resume else None)
     net, buffer, rngs = run.net, run.buffer, run.rngs
@@ -107,9 +112,11 @@ def train_sslnbv(
     if n_views < 2:
         raise ValueError(f"a cycle needs at least 2 views (start + 1 planned), got {n_views}")
     clock = time.perf_counter() - run.wall_time_s
+    counted = run.cycle.faults if resume else 0  # capture faults already in a row
     while run.iteration < cfg.iterations:
         if run.state.step >= n_views:  # cycle done: a new random training plant and pose
             _begin_cycle(run, env_factory)
+            counted = 0
         state = run.state
         t = run.iteration + 1 if cfg.epsilon_decay_unit == "iteration" else run.n_cycles
         run.epsilon = epsilon_schedule(t, cfg.eps_ini, cfg.eps_min, cfg.rho)
@@ -145,7 +152,9 @@ def train_sslnbv(
                "epsilon": run.epsilon, "ig": ig, "label": label,
                "annotations": run.annotations,
                "recon_ratio": state.recon_ratio[-1] if state.recon_ratio else None,
-               "eval_recon": None, "wall_time_s": run.wall_time_s}
+               "eval_recon": None, "faults": run.cycle.faults - counted,
+               "wall_time_s": run.wall_time_s}
+        counted = run.cycle.faults
         if cfg.eval_every and run.iteration % cfg.eval_every == 0:
             row["eval_recon"] = evaluate_cycles(net, env_factory, cfg.eval_cycles, n_views,
                                                 run.val_seed, device)
@@ -257,6 +266,7 @@ class _Run(TrainingRun):
     annotations: int = 0
     epsilon: float = 1.0
     wall_time_s: float = 0.0
+    provenance: dict[str, Any] = field(default_factory=dict)
 
 
 def check_label(cycle: ReconstructionCycle, label: str) -> None:
@@ -314,7 +324,8 @@ def _resume(cfg: SSLConfig, env_factory: EnvFactory, out_dir: Path,
                                 extra["cycle_ig"])
     return _Run(net, optimizer, scheduler, buffer, rngs, torch_gen, extra["rng_seed"],
                 extra["val_seed"], cycle, state, extra["cycle_seed"], ckpt["iteration"],
-                extra["n_cycles"], ckpt["annotations"], ckpt["epsilon"], ckpt["wall_time_s"])
+                extra["n_cycles"], ckpt["annotations"], ckpt["epsilon"], ckpt["wall_time_s"],
+                provenance=ckpt.get("provenance", {}))
 
 
 def restore_training(out_dir: Path, method: str, cfg: Any, lr_step: int, capacity: int,
@@ -374,7 +385,7 @@ def _payload(run: _Run, cfg: SSLConfig) -> dict[str, Any]:
         "scheduler": None if run.scheduler is None else run.scheduler.state_dict(),
         "buffer": run.buffer.state_dict(), "rng": rng_states(run.rngs, run.torch_gen),
         "iteration": run.iteration, "epsilon": run.epsilon, "annotations": run.annotations,
-        "wall_time_s": run.wall_time_s,
+        "wall_time_s": run.wall_time_s, "provenance": run.provenance,
         "extra": {"rng_seed": run.rng_seed, "val_seed": run.val_seed,
                   "n_cycles": run.n_cycles, "cycle_seed": run.cycle_seed,
                   "history": list(run.state.history), "cycle_ig": list(run.state.ig)},

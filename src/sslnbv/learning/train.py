@@ -16,6 +16,7 @@ from sslnbv.learning.offline import train_pcnbv
 from sslnbv.learning.online import train_sslnbv
 from sslnbv.progress import progress_bar
 from sslnbv.world.dataset import read_dataset_meta
+from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Scenario
 
 METHODS = ("sslnbv", "pcnbv")
@@ -55,7 +56,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     if label is not None:
         overrides["label"] = label
     if precision is not None:
-        overrides["precision"] = precision
+        overrides["network"] = {"precision": precision}
     key = scenario.name.upper() if scenario.name.upper() in ("S1", "S2", "RW") else None
     t0 = time.perf_counter()
     trainer: Callable[..., Path]  # the trainer with its config bound
@@ -86,13 +87,38 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
                     advance()
 
             path = trainer(factory, out_dir, seed, init_checkpoint=init, resume=resume,
-                           progress=tick)
+                           progress=tick, provenance=provenance(scenario, fold, train_plants,
+                                                                init))
     ckpt = load_checkpoint(path)
     return {"method": method, "scenario": scenario.name, "fold": fold, "preset": preset,
             "plants": list(train_plants), "label": ckpt["train_config"].get("label"),
             "iterations": int(ckpt.get("iteration", 0)),
             "annotations": int(ckpt.get("annotations", 0)), "checkpoint": str(path),
             "wall_time_s": round(time.perf_counter() - t0, 2)}
+
+
+def provenance(scenario: Scenario, fold: int, plants: tuple[str, ...],
+               init: Path | None) -> dict:
+    """What a checkpoint was trained on: this run's scenario, fold and plants, every plant
+    its network has seen (the ``init`` checkpoint's too) and the code's git commit."""
+    seen = {plant_label(p) for p in plants}
+    if init is not None:
+        seen |= set(load_checkpoint(init).get("provenance", {}).get("plants_seen", []))
+    return {"scenario": scenario.name, "fold": fold,
+            "plants": [plant_label(p) for p in plants], "plants_seen": sorted(seen),
+            "init": str(init) if init else None, "commit": git_commit()}
+
+
+def git_commit() -> str | None:
+    """The commit of the checkout this package runs from, where it is one."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).parent, timeout=5, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
 
 
 def prepare_run_dir(out_dir: Path, resume: bool, overwrite: bool, n_candidates: int) -> None:
