@@ -1,4 +1,4 @@
-"""The commands of CONTRACT.md: world (plants, scan, collect), evaluation and learning."""
+"""The commands (README, "Commands"): world (plants, scan, collect), evaluation and learning."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import typer
 
 from sslnbv.cli import command, emit_json
+from sslnbv.planners import planner_names
 from sslnbv.progress import console, progress_bar
 
 SCENARIO_HELP = "Scenario: s1, s2 or rw (paper section 2.2)."
@@ -15,6 +16,8 @@ VIEWS_FILE_HELP = "Custom candidate set: one pose 'x y z qx qy qz qw' per line, 
 SENSOR_HELP = ("A robot instead of the simulator: module:factory or file.py:factory, "
                "factory(scenario) -> a driver with move_to(pose) and capture() "
                "(README, 'Use it on your robot').")
+PLANNER_HELP = ("One of " + ", ".join(planner_names()) + " (sslnbv.planners: a planner "
+                "registered by name, or another package's entry point).")
 LABEL_HELP = ("IG label: share (Eq. 2, the paper's), count, log_count, growth "
               "(sslnbv.geometry.metrics).")
 
@@ -172,9 +175,7 @@ def collect(
 @command
 def evaluate(
     scenario: str = typer.Option("s1", help=SCENARIO_HELP),
-    planner: str = typer.Option(..., help="random, predefined, oracle, ig-oracle, voxel "
-                                         "(also voxel-grid, voxel-occlusion, "
-                                         "voxel-unobserved), pcnbv or sslnbv."),
+    planner: str = typer.Option(..., help=PLANNER_HELP),
     checkpoint: Path | None = typer.Option(None, help="Checkpoint of pcnbv / sslnbv."),
     folds: str | None = typer.Option(None, help="Folds to run, e.g. 1,3 (default: all)."),
     reps: int = typer.Option(50, help="Repetitions per fold."),
@@ -195,15 +196,16 @@ def evaluate(
     sensor: str | None = typer.Option(None, help=SENSOR_HELP),
 ) -> None:
     """Reconstruction cycles with one planner over the K-fold test sets."""
-    from sslnbv.evaluation.crossval import evaluate_planner
+    from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
 
     _validate(units, reps=(reps, 1), workers=(workers, 0), seed=(seed, 0))
-    summary = evaluate_planner(
-        scenario=_scenario(scenario, views_file), planner=planner, out_dir=out,
+    config = EvalConfig(
         checkpoint=checkpoint, folds=[int(f) for f in _csv(folds)] or None, reps=reps,
         plants=tuple(_csv(plants_)) or None, dataset=dataset, seed=seed,
-        workers=workers or None, units=units, compare=[Path(d) for d in _csv(compare)],
-        label=label, allow_seen_plants=allow_seen_plants, sensor=sensor)
+        workers=workers or None, units=units, label=label,
+        allow_seen_plants=allow_seen_plants, sensor=sensor)
+    summary = run_evaluation(_scenario(scenario, views_file), planner, out, config,
+                             [Path(d) for d in _csv(compare)])
     if json_out:
         emit_json(summary)
     else:
@@ -254,6 +256,11 @@ def train(
     precision: str | None = typer.Option(None, help="fp32, bf16 or auto (bf16 where the "
                                          "hardware has it). Default: the preset's."),
     sensor: str | None = typer.Option(None, help=SENSOR_HELP),
+    settings: list[str] | None = typer.Option(None, "--set", help="KEY=VALUE: any field of "
+                                              "the method's config (SSLConfig / "
+                                              "OfflineConfig in sslnbv.learning.config), "
+                                              "e.g. --set rho=0.9 --set network.knn=8; "
+                                              "applied last, recorded in the checkpoint."),
 ) -> None:
     """Train SSL-NBV online or PC-NBV offline on a fold's training plants."""
     from sslnbv.learning.train import train_method
@@ -266,7 +273,8 @@ def train(
         method=method, scenario=_scenario(scenario, views_file), fold=fold,
         iterations=iterations, preset=preset, init=init, resume=resume, out_dir=out,
         seed=seed, plants=tuple(_csv(plants_)) or None, dataset=dataset, samples=samples,
-        units=units, label=label, precision=precision, overwrite=overwrite, sensor=sensor)
+        units=units, label=label, precision=precision, overwrite=overwrite, sensor=sensor,
+        settings=settings or ())
     if json_out:
         emit_json(result)
     else:

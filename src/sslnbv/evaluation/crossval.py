@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import CycleRecord, plan_episodes, run_episodes, write_results
@@ -15,7 +18,7 @@ from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Scenario
 
 
-def fold_sets(scenario: Scenario, folds: list[int] | None,
+def fold_sets(scenario: Scenario, folds: Sequence[int] | None,
               plants: tuple[str, ...] | None) -> dict[int, tuple[str, ...]]:
     """Test plants by fold number: the scenario's sets, a selection of them, or ``plants``
     as a single fold 1."""
@@ -25,15 +28,9 @@ def fold_sets(scenario: Scenario, folds: list[int] | None,
     return {k: scenario.test_plants(k) for k in chosen}
 
 
-def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
-                     checkpoint: Path | None = None, folds: list[int] | None = None,
-                     reps: int = 50, plants: tuple[str, ...] | None = None,
-                     dataset: Path | None = None, seed: int = 0, workers: int | None = None,
-                     units: str | None = None, compare: list[Path] | None = None,
-                     label: str | None = None, sensor: str | None = None,
-                     allow_seen_plants: bool = False, on_done=None) -> dict:
-    """Run ``reps`` cycles per fold and write the results (``summary.json``, ``runs.csv``,
-    ``recon_ratio.png``).
+@dataclass(frozen=True)
+class EvalConfig:
+    """What ``sslnbv evaluate`` runs besides the scenario and the planner.
 
     ``checkpoint`` may contain ``{fold}``: each fold then loads its own network, trained
     without its test plants. ``label`` is the IG label the cycles measure (``runs.csv``
@@ -43,40 +40,85 @@ def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
     A checkpoint trained on one of its fold's test plants is refused unless
     ``allow_seen_plants`` (a deliberate check on training plants).
     """
+
+    checkpoint: Path | None = None
+    """Checkpoint of a learned planner."""
+    folds: Sequence[int] | None = None
+    """The folds to run (default: all of the scenario's)."""
+    reps: int = 50
+    """Cycles per fold."""
+    plants: tuple[str, ...] | None = None
+    """Test plants instead of the folds' (one fold of these)."""
+    dataset: Path | None = None
+    """Replay this pre-collected dataset instead of simulating."""
+    seed: int = 0
+    """Seed of the episodes: poses and start views, paired across planners."""
+    workers: int | None = None
+    """Worker processes (default: all cores)."""
+    units: str | None = None
+    """m or mm, where a mesh file does not say."""
+    label: str | None = None
+    """The IG label measured (see above)."""
+    sensor: str | None = None
+    """A robot driver instead of the simulator."""
+    allow_seen_plants: bool = False
+    """Evaluate a checkpoint on plants it was trained on (see above)."""
+
+
+def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
+                     compare: list[Path] | None = None,
+                     progress: Callable[[], None] | None = None, **options: Any) -> dict:
+    """:func:`run_evaluation` with the fields of :class:`EvalConfig` as keywords."""
+    return run_evaluation(scenario, planner, out_dir, EvalConfig(**options), compare, progress)
+
+
+def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: EvalConfig,
+                   compare: list[Path] | None = None,
+                   progress: Callable[[], None] | None = None) -> dict:
+    """Run ``config.reps`` cycles per fold and write the results (``summary.json``,
+    ``runs.csv``, ``recon_ratio.png``; with ``compare``, ``compare.png`` of these and
+    the other result directories). ``progress()`` is called after each cycle (default:
+    a progress bar)."""
     from sslnbv.progress import progress_bar
 
     check_planner(planner)
-    if dataset is not None:
-        read_dataset_meta(dataset)  # fails clearly when it is not a dataset
-    sets = fold_sets(scenario, folds, plants)
+    if config.dataset is not None:
+        read_dataset_meta(config.dataset)  # fails clearly when it is not a dataset
+    sets = fold_sets(scenario, config.folds, config.plants)
     all_plants = tuple(sorted({p for s in sets.values() for p in s}))
-    if checkpoint and not allow_seen_plants:
+    if config.checkpoint and not config.allow_seen_plants:
         for fold, test in sets.items():
-            check_unseen(Path(str(checkpoint).format(fold=fold)), test)
+            check_unseen(_fold_checkpoint(config, fold), test)
+    label = config.label
     if label is None:
-        label = checkpoint_label(Path(str(checkpoint).format(fold=next(iter(sets))))
-                                 ) if checkpoint else "share"
-    factory = CycleFactory(scenario, all_plants, dataset=dataset, units=units, label=label,
-                           sensor=sensor)
+        label = (checkpoint_label(_fold_checkpoint(config, next(iter(sets))))
+                 if config.checkpoint else "share")
+    factory = CycleFactory(scenario, all_plants, dataset=config.dataset, units=config.units,
+                           label=label, sensor=config.sensor)
     factory.check_plants()
-    episodes = plan_episodes(scenario, sets, reps, seed, dataset)
+    episodes = plan_episodes(scenario, sets, config.reps, config.seed, config.dataset)
     t0 = time.perf_counter()
     records: list[CycleRecord] = []
-    with progress_bar(f"{planner} on {scenario.name}", len(episodes)) as advance:
+    with progress_bar(f"{planner} on {scenario.name}", len(episodes)) as bar:
         for fold in sets:
-            kwargs = {"checkpoint": Path(str(checkpoint).format(fold=fold))} if checkpoint else {}
+            kwargs = {"checkpoint": _fold_checkpoint(config, fold)} if config.checkpoint else {}
             group = [e for e in episodes if e.fold == fold]
-            records += run_episodes(factory, planner, group, kwargs, workers, on_done or advance)
+            records += run_episodes(factory, planner, group, kwargs, config.workers,
+                                    progress or bar)
     extra = {"folds": list(sets), "test_plants": [list(s) for s in sets.values()],
-             "wall_time_s": round(time.perf_counter() - t0, 2), "seed": seed,
-             "checkpoint": str(checkpoint) if checkpoint else None, "label": label,
-             "dataset": str(dataset) if dataset else None}
+             "wall_time_s": round(time.perf_counter() - t0, 2), "seed": config.seed,
+             "checkpoint": str(config.checkpoint) if config.checkpoint else None,
+             "label": label, "dataset": str(config.dataset) if config.dataset else None}
     summary = write_results(Path(out_dir), records, scenario.name, planner, extra)
     if compare:
         from sslnbv.evaluation.figures import plot_recon_curves
 
         plot_recon_curves([summary, *load_summaries(compare)], Path(out_dir) / "compare.png")
     return summary
+
+
+def _fold_checkpoint(config: EvalConfig, fold: int) -> Path:
+    return Path(str(config.checkpoint).format(fold=fold))
 
 
 def check_unseen(checkpoint: Path, test_plants: tuple[str, ...]) -> None:

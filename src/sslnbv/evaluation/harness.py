@@ -19,9 +19,16 @@ from pathlib import Path
 
 import numpy as np
 
+from sslnbv.env.cycle import CycleState, ReconstructionCycle
 from sslnbv.env.factory import CycleFactory, dataset_placements
 from sslnbv.evaluation.stats import summarize
-from sslnbv.planners.base import Planner, make_planner
+from sslnbv.planners.base import (
+    Planner,
+    PlannerFactory,
+    make_planner,
+    planner_factory,
+    register_planner,
+)
 from sslnbv.world.scenarios import Placement, Scenario
 
 
@@ -69,8 +76,9 @@ def plan_episodes(scenario: Scenario, folds: dict[int, tuple[str, ...]], reps: i
     return episodes
 
 
-def run_episode(factory: CycleFactory, episode: Episode, planner: Planner) -> CycleRecord:
-    """Start view, then n - 1 planner choices; R and planning time after every view."""
+def start_episode(factory: CycleFactory, episode: Episode,
+                  planner: Planner) -> tuple[ReconstructionCycle, CycleState]:
+    """The episode's cycle, ``planner`` reset on it and the start view observed."""
     seeds = np.random.SeedSequence(episode.seed).spawn(2)
     sensor_rng, planner_rng = (np.random.default_rng(s) for s in seeds)
     if isinstance(episode.placement, str):
@@ -82,7 +90,12 @@ def run_episode(factory: CycleFactory, episode: Episode, planner: Planner) -> Cy
                          "measured; give the driver a ground_truth() method, use a scenario "
                          "that merges all views (--scenario rw), or record a dataset")
     planner.reset(cycle, planner_rng)
-    state = cycle.reset(episode.start_view)
+    return cycle, cycle.reset(episode.start_view)
+
+
+def run_episode(factory: CycleFactory, episode: Episode, planner: Planner) -> CycleRecord:
+    """Start view, then n - 1 planner choices; R and planning time after every view."""
+    cycle, state = start_episode(factory, episode, planner)
     record = CycleRecord(episode)
     while not cycle.done:
         t0 = time.perf_counter()
@@ -100,7 +113,10 @@ MIN_EPISODES_PER_POOL = 8
 _WORKER: tuple[CycleFactory, Planner] | None = None
 
 
-def _init_worker(factory: CycleFactory, planner_name: str, planner_kwargs: dict) -> None:
+def _init_worker(factory: CycleFactory, planner_name: str, planner: PlannerFactory,
+                 planner_kwargs: dict) -> None:
+    """``planner`` comes pickled by reference, so a planner registered at run time (by a
+    script or a test module) is registered in the worker too."""
     global _WORKER
     try:
         import torch
@@ -108,6 +124,7 @@ def _init_worker(factory: CycleFactory, planner_name: str, planner_kwargs: dict)
         torch.set_num_threads(1)  # workers already use every core
     except ImportError:
         pass
+    register_planner(planner_name)(planner)
     _WORKER = (factory, make_planner(planner_name, **planner_kwargs))
 
 
@@ -118,8 +135,9 @@ def _run_in_worker(episode: Episode) -> CycleRecord:
 
 def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episode],
                  planner_kwargs: dict | None = None, workers: int | None = None,
-                 on_done: Callable[[], None] | None = None) -> list[CycleRecord]:
-    """Run ``episodes`` with a planner, over ``workers`` processes (default: all cores).
+                 progress: Callable[[], None] | None = None) -> list[CycleRecord]:
+    """Run ``episodes`` with a planner, over ``workers`` processes (default: all cores);
+    ``progress()`` is called after each episode.
 
     Results come back in episode order whatever the number of workers.
     """
@@ -129,15 +147,16 @@ def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episod
         workers = 1  # one robot
     planner = make_planner(planner_name, **kwargs)  # here: bad names and paths fail clearly
     if workers == 1 or len(episodes) < MIN_EPISODES_PER_POOL:
-        return [_tick(run_episode(factory, e, planner), on_done) for e in episodes]
+        return [_done(run_episode(factory, e, planner), progress) for e in episodes]
     ctx = get_context("spawn")  # fork is unsafe with torch / Open3D threads
-    with ProcessPoolExecutor(workers, ctx, _init_worker, (factory, planner_name, kwargs)) as ex:
-        return [_tick(r, on_done) for r in ex.map(_run_in_worker, episodes, chunksize=1)]
+    init = (factory, planner_name, planner_factory(planner_name), kwargs)
+    with ProcessPoolExecutor(workers, ctx, _init_worker, init) as ex:
+        return [_done(r, progress) for r in ex.map(_run_in_worker, episodes, chunksize=1)]
 
 
-def _tick(record: CycleRecord, on_done: Callable[[], None] | None) -> CycleRecord:
-    if on_done is not None:
-        on_done()
+def _done(record: CycleRecord, progress: Callable[[], None] | None) -> CycleRecord:
+    if progress is not None:
+        progress()
     return record
 
 

@@ -11,6 +11,8 @@ Nested dataclass fields (``SSLConfig.network``) take a nested ``dict`` of overri
 from __future__ import annotations
 
 import dataclasses
+import typing
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -237,6 +239,62 @@ def offline_config(
 ) -> OfflineConfig:
     """The PC-NBV offline config: paper defaults, then ``scenario``, ``preset``, overrides."""
     return _make("offline", OfflineConfig(), preset, scenario, overrides)
+
+
+def parse_settings(cls: type, settings: Sequence[str]) -> dict[str, Any]:
+    """Overrides of dataclass ``cls`` from ``KEY=VALUE`` strings (``sslnbv train --set``):
+    ``rho=0.9``, ``network.knn=8`` (a field of a nested config), ``network.mlp1=256,256``
+    (a tuple). Each value is parsed to its field's type.
+
+    Raises
+    ------
+    ValueError
+        On a setting without ``=``, a key that is not a field (naming the valid ones) or a
+        value that does not parse.
+    """
+    overrides: dict[str, Any] = {}
+    for setting in settings:
+        key, sep, text = setting.partition("=")
+        if not sep:
+            raise ValueError(f"--set {setting!r}: expected KEY=VALUE, e.g. --set rho=0.9")
+        *path, name = key.strip().split(".")
+        target, owner = overrides, cls
+        for part in path:
+            owner = _field_type(owner, part, key)
+            if not dataclasses.is_dataclass(owner):
+                raise ValueError(f"--set {key}: {part} is not a nested config")
+            target = target.setdefault(part, {})
+        target[name] = _parse_value(_field_type(owner, name, key), text.strip(), key)
+    return overrides
+
+
+def _field_type(cls: type, name: str, key: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    if name not in names:
+        raise ValueError(f"--set {key}: {cls.__name__} has no field {name!r}; valid: "
+                         f"{', '.join(names)}")
+    return hints[name]
+
+
+def _parse_value(kind: Any, text: str, key: str) -> Any:
+    """``text`` as a value of type ``kind`` (bool, int, float, str or tuple[T, ...])."""
+    try:
+        if typing.get_origin(kind) is tuple:
+            item = typing.get_args(kind)[0]
+            return tuple(_parse_value(item, t.strip(), key) for t in text.split(",") if t)
+        if kind is bool:
+            return {"true": True, "1": True, "yes": True,
+                    "false": False, "0": False, "no": False}[text.lower()]
+        if kind in (int, float, str):
+            return kind(text)
+    except (KeyError, ValueError):
+        raise ValueError(f"--set {key}={text}: not a {_type_name(kind)}") from None
+    raise ValueError(f"--set {key}: a {_type_name(kind)} cannot be set from the command line")
+
+
+def _type_name(kind: Any) -> str:
+    return getattr(kind, "__name__", str(kind))
 
 
 def config_from_dict(cls: type[C], data: dict[str, Any]) -> C:

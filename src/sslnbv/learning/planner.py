@@ -1,8 +1,10 @@
 """The learned planners: argmax of the predicted IG among unvisited views.
 
 Registered as ``"sslnbv"`` (online, weakly supervised) and ``"pcnbv"`` (offline, strongly
-supervised); both run a trained :class:`~sslnbv.learning.network.PCNBVNet` from a
-checkpoint and differ only in how that checkpoint was trained::
+supervised) through the ``sslnbv.planners`` entry points of ``pyproject.toml``, so the
+planners layer never imports this one; both run a trained
+:class:`~sslnbv.learning.network.PCNBVNet` from a checkpoint and differ only in how that
+checkpoint was trained::
 
     planner = make_planner("sslnbv", checkpoint="runs/s1/checkpoint.pt")
 """
@@ -19,11 +21,9 @@ from sslnbv.env import CycleState, ReconstructionCycle
 from sslnbv.learning.checkpoint import load_checkpoint, network_from_checkpoint
 from sslnbv.learning.exploration import argmax_unvisited
 from sslnbv.learning.network import pick_device, predict_ig, sample_points
-from sslnbv.planners.base import Planner, register_planner
+from sslnbv.planners.base import Planner
 
 
-@register_planner("pcnbv")
-@register_planner("sslnbv")
 class LearnedPlanner(Planner):
     """Greedy next-best view from a trained DL-NBV network (step 2 without exploration).
 
@@ -46,6 +46,10 @@ class LearnedPlanner(Planner):
         self.net = network_from_checkpoint(ckpt, self.device).eval()
         self.predict_times_s: list[float] = []
         """Wall time of every IG prediction (all M views at once), section 2.3.1."""
+        self.last_gains: np.ndarray | None = None
+        """The latest prediction: what the latest ``select`` chose from."""
+
+    gain_label = "predicted IG (Eq. 2)"
 
     def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
         if cycle.n_candidates != self.net.n_candidates:
@@ -60,6 +64,7 @@ class LearnedPlanner(Planner):
         start = time.perf_counter()
         ig = predict_ig(self.net, points, state.visited, self.device)
         self.predict_times_s.append(time.perf_counter() - start)
+        self.last_gains = ig
         return ig
 
     def select(self, state: CycleState) -> int:

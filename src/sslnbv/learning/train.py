@@ -4,14 +4,21 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.files import held_directory
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME, load_checkpoint
-from sslnbv.learning.config import offline_config, ssl_config
+from sslnbv.learning.config import (
+    OfflineConfig,
+    SSLConfig,
+    apply_overrides,
+    offline_config,
+    parse_settings,
+    ssl_config,
+)
 from sslnbv.learning.offline import train_pcnbv
 from sslnbv.learning.online import train_sslnbv
 from sslnbv.progress import progress_bar
@@ -30,7 +37,8 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
                  plants: tuple[str, ...] | None = None, dataset: Path | None = None,
                  samples: int | None = None, units: str | None = None,
                  label: str | None = None, precision: str | None = None,
-                 overwrite: bool = True, sensor: str | None = None) -> dict:
+                 overwrite: bool = True, sensor: str | None = None,
+                 settings: Sequence[str] = ()) -> dict:
     """Train ``method`` and return a summary (iterations, annotations, checkpoint, time).
 
     ``out_dir`` is held by this process for the run (:func:`~sslnbv.files.held_directory`);
@@ -41,7 +49,9 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     keeps what the network predicts), else the config's (SSL-NBV: Eq. 2's share; PC-NBV:
     ground-truth coverage). ``precision``: fp32, bf16 or auto (default: the config's).
     ``sensor``: a robot driver's ``module:factory`` (:mod:`sslnbv.world.robot`) that
-    captures the views instead of the simulator.
+    captures the views instead of the simulator. ``settings``: ``KEY=VALUE`` overrides of
+    any config field (``sslnbv train --set``, :func:`~sslnbv.learning.config.parse_settings`),
+    applied last; the checkpoint records the config trained with.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose sslnbv or pcnbv")
@@ -63,16 +73,18 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     if method == "sslnbv":
         if iterations is not None:
             overrides["iterations"] = iterations
-        ssl = ssl_config(preset, key, **overrides)
+        ssl = apply_overrides(ssl_config(preset, key, **overrides),
+                              parse_settings(SSLConfig, settings))
         total, trainer = ssl.iterations, partial(train_sslnbv, ssl)
         cycle_label = ssl.label
     else:
         if samples is not None:
             overrides["n_samples"] = samples
-        off = offline_config(preset, key, **overrides)
+        off = apply_overrides(offline_config(preset, key, **overrides),
+                              parse_settings(OfflineConfig, settings))
         if iterations is not None:  # optimisation steps -> whole epochs over F samples
-            overrides["epochs"] = max(1, math.ceil(iterations * off.batch_size / off.n_samples))
-            off = offline_config(preset, key, **overrides)
+            off = apply_overrides(off, {"epochs": max(1, math.ceil(
+                iterations * off.batch_size / off.n_samples))})
         total, trainer = off.epochs, partial(train_pcnbv, off)
         cycle_label = "share" if off.label == "coverage" else off.label
     factory = CycleFactory(scenario, train_plants, dataset=dataset, units=units,

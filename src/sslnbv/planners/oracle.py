@@ -11,12 +11,18 @@ from sslnbv.planners.base import Planner, register_planner, unvisited
 class GreedyPlanner(Planner):
     """Captures every unvisited candidate and takes the one with the best score."""
 
+    last_gains: np.ndarray | None = None
+    """(M,) score of every candidate at the latest ``select``, NaN at visited views."""
+
     def score(self, view: int) -> float:
         raise NotImplementedError
 
     def select(self, state: CycleState) -> int:
         views = unvisited(state)
         scores = np.array([self.score(int(v)) for v in views])
+        gains = np.full(len(state.visited), np.nan)
+        gains[views] = scores
+        self.last_gains = gains
         return int(views[int(np.argmax(scores))])
 
 
@@ -24,6 +30,8 @@ class GreedyPlanner(Planner):
 class OraclePlanner(GreedyPlanner):
     """Greedy on the ground-truth coverage a view adds: the upper bound of any planner
     that picks one view at a time."""
+
+    gain_label = "true coverage gain (share of P^o)"
 
     def score(self, view: int) -> float:
         return self.cycle.coverage_gain(view)
@@ -34,6 +42,8 @@ class IGOraclePlanner(GreedyPlanner):
     """Greedy on the true value of the cycle's IG label (Eq. 2's share by default; any
     label of :mod:`sslnbv.geometry.metrics` with ``--label``): what a perfect predictor of
     that label would reach, the ceiling of an SSL-NBV trained on it."""
+
+    gain_label = "true IG label"
 
     def score(self, view: int) -> float:
         return self.cycle.candidate_label(view)

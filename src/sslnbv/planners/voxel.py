@@ -341,6 +341,9 @@ class VoxelNBVPlanner(Planner):
         self.config = dataclasses.replace(config or VoxelNBVConfig(), **overrides)
         self.backend, self.device = resolve_backend(self.config, device)
         self.last_gains: np.ndarray | None = None
+        """(M,) gain of the latest ``select``, NaN at visited views."""
+
+    gain_label = "Voxel-NBV gain (nats)"
 
     def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
         super().reset(cycle, rng)
