@@ -363,3 +363,36 @@ def import_bag(
     missing = sorted(set(range(scen.n_candidates)) - set(matched))
     console.print(f"dataset written to {out}: {len(matched)} of {scen.n_candidates} views"
                   + (f"; no capture for views {missing}" if missing else ""))
+
+
+@command
+def show(
+    plant: str = typer.Option(..., help="Built-in id (T3), toy, or a mesh file."),
+    scenario: str = typer.Option("s1", help=SCENARIO_HELP),
+    planner: str = typer.Option("random", help="Any registered planner (see `evaluate`)."),
+    checkpoint: Path | None = typer.Option(None, help="Checkpoint of pcnbv / sslnbv."),
+    out: Path = typer.Option(..., help="Folder for the PNGs and show.json."),
+    seed: int = typer.Option(0, help="Seed of the plant pose, the start view and the planner."),
+    views: int | None = typer.Option(None, help="Views of the cycle (default: the "
+                                     "scenario's n)."),
+    rerun: Path | None = typer.Option(None, help="Also log the cycle to this Rerun recording "
+                                      "(.rrd; pip install 'sslnbv[viz]')."),
+    units: str | None = typer.Option(None, help="m or mm, where a mesh file does not say."),
+    views_file: Path | None = typer.Option(None, help=VIEWS_FILE_HELP),
+    json_out: bool = typer.Option(False, "--json", help="Print show.json on stdout."),
+) -> None:
+    """Run one reconstruction cycle and draw it: the plant, the candidate views and the
+    planner's scores, the cloud after each view, R per view."""
+    from sslnbv.evaluation.show import show_cycle
+
+    result = show_cycle(_scenario(scenario, views_file), plant, planner, out,
+                        checkpoint=checkpoint, seed=seed, views=views, units=units,
+                        rerun=rerun)
+    if json_out:
+        emit_json(result)
+        return
+    for i, view in enumerate(result["views"]):
+        ratio = f"   R {result['recon_ratio'][i]:.4f}" if result["recon_ratio"] else ""
+        console.print(f"view {i + 1:2d}: candidate {view:3d}   IG {result['ig'][i]:.4f}{ratio}")
+    console.print(f"pictures written to {out}: {', '.join(result['pictures'].values())}, "
+                  f"show.json" + (f"; recording {rerun}" if rerun else ""))
