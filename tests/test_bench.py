@@ -9,14 +9,9 @@ import sys
 import pytest
 from rich.console import Console
 
-from sslnbv.evaluation.bench import (
-    ITERATION_STEPS,
-    PRESETS,
-    STEP_LABELS,
-    TARGETS,
-    median_time,
-    render_bench,
-)
+from sslnbv.evaluation.bench import ITERATION_STEPS, PRESETS, TARGETS
+from sslnbv.evaluation.bench_table import STEP_LABELS, render_bench
+from sslnbv.evaluation.timing import median_time
 
 SECONDS = ("ig_prediction_pcnbv_s", "ig_prediction_voxel_s", "capture_s", "novelty_s",
            "gemm_gflops", "gemm_gflops_bf16", "train_step_paper_s", "train_step_fast_s",

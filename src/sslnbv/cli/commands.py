@@ -326,7 +326,8 @@ def bench(
 ) -> None:
     """The speed table: IG prediction per planner, capture, novelty, an iteration, a
     training step, against this machine's GEMM rate (Table 1)."""
-    from sslnbv.evaluation.bench import render_bench, run_bench
+    from sslnbv.evaluation.bench import run_bench
+    from sslnbv.evaluation.bench_table import render_bench
 
     _validate(threads=(threads, 0))
 

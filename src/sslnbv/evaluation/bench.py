@@ -1,5 +1,6 @@
 """`sslnbv bench`: the speed table, each figure measured here with warm-up and the median
-of repeated trials, and the network figures held against this machine's own GEMM rate.
+of repeated trials (:mod:`sslnbv.evaluation.timing`), and the network figures held against
+this machine's own GEMM rate; :mod:`sslnbv.evaluation.bench_table` renders it.
 
 Every figure times the library functions the planners and the online loop call, on a real
 S1 cycle (plant T6, 0.5 m, three views taken); nothing here re-implements them. Table 1
@@ -12,15 +13,21 @@ of the table.
 from __future__ import annotations
 
 import os
-import platform
 import time
-from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from sslnbv.env.factory import CycleFactory
+from sslnbv.evaluation.timing import (
+    count_flops,
+    gemm_gflops,
+    machine,
+    median_time,
+    sync_device,
+    time_trials,
+)
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.world.scenarios import Placement, Scenario, get_scenario
 
@@ -61,98 +68,6 @@ PRECISION_PRESETS = ("paper", "fast")
 """Presets whose training step is also timed at the other precision."""
 
 
-# -- timing ----------------------------------------------------------------------------------
-def time_trials(fn: Callable[[], object], repeats: int, warmup: int = 1) -> list[float]:
-    """Wall times of ``fn`` over ``repeats`` calls after ``warmup`` untimed ones."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return times
-
-
-def median_time(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
-    """Median wall time of ``fn`` over ``repeats`` calls after ``warmup`` untimed ones."""
-    return float(np.median(time_trials(fn, repeats, warmup)))
-
-
-def _sync(device: Any) -> Callable[[], None]:
-    """Waits for queued GPU work (a no-op on the CPU), so a timing covers the work."""
-    import torch
-
-    dev = torch.device(device)
-    return (lambda: torch.cuda.synchronize(dev)) if dev.type == "cuda" else (lambda: None)
-
-
-def count_flops(fn: Callable[[], object]) -> tuple[int, float]:
-    """FLOPs of one call of ``fn`` (``torch.utils.flop_counter``) and its wall time.
-
-    The counter sees the matrix products torch dispatches (linear layers, ``bmm``), not
-    the elementwise work, so the achieved rate is a lower bound on the work done.
-    """
-    from torch.utils.flop_counter import FlopCounterMode
-
-    t0 = time.perf_counter()
-    with FlopCounterMode(display=False) as counter:
-        fn()
-    return int(counter.get_total_flops()), time.perf_counter() - t0
-
-
-# -- the machine -----------------------------------------------------------------------------
-def machine() -> dict:
-    """What ran the benchmark."""
-    import torch
-
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if "model name" in line)
-    except (OSError, StopIteration):
-        pass
-    info: dict[str, Any] = {
-        "cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-        "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
-        "platform": platform.platform()}
-    try:
-        info["load_avg_1min"] = round(os.getloadavg()[0], 2)  # other jobs share the cores
-    except OSError:
-        pass
-    if torch.cuda.is_available():
-        info["gpu"] = torch.cuda.get_device_name(0)
-    return info
-
-
-def machine_line(info: dict) -> str:
-    """One line saying what ran the benchmark."""
-    text = (f"{info['cpu']}, {info['cores']} cores, torch {info['torch']} "
-            f"({info['torch_threads']} threads), Python {info['python']}")
-    if "load_avg_1min" in info:
-        text += f", load {info['load_avg_1min']}"
-    return text + (f", GPU {info['gpu']}" if "gpu" in info else "")
-
-
-def gemm_gflops(device: str = "cpu", n: int = 2048, repeats: int = 5,
-                precision: str = "fp32") -> float:
-    """This machine's matrix-multiply rate through torch, GFLOP/s, in float32 or
-    bfloat16 (``precision``)."""
-    import torch
-
-    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
-    a = torch.randn(n, n, device=device, generator=torch.Generator(device).manual_seed(0))
-    b = torch.randn(n, n, device=device, generator=torch.Generator(device).manual_seed(1))
-    a, b = a.to(dtype), b.to(dtype)
-    sync = _sync(device)
-
-    def run() -> None:
-        a @ b
-        sync()
-
-    return 2 * n**3 / median_time(run, repeats) / 1e9
-
-
 # -- the scene and the geometry figures ------------------------------------------------------
 def bench_scene(scenario: Scenario, plant: str = BENCH_PLANT, n_views: int = 3, seed: int = 0):
     """A cycle of ``plant`` with ``n_views`` views taken: a realistic partial reconstruction."""
@@ -168,14 +83,6 @@ def bench_scene(scenario: Scenario, plant: str = BENCH_PLANT, n_views: int = 3, 
 def next_view(cycle) -> int:
     """The first candidate the cycle has not visited: the view the figures capture."""
     return int(np.flatnonzero(~cycle.state.visited)[0])
-
-
-def bench_capture(cycle, repeats: int) -> float:
-    """One simulated capture at the camera's full resolution, VoxelGrid included."""
-    source = cycle.source
-    pose = cycle.candidates[next_view(cycle)]
-    rng = np.random.default_rng(0)
-    return median_time(lambda: source.sensor.capture(source.scene, pose, rng), repeats)
 
 
 def surface_cloud(n_points: int, rng: np.random.Generator) -> np.ndarray:
@@ -311,7 +218,7 @@ def bench_train_step(net, cfg, buffer, batch_size: int, device: Any, max_repeats
 
     optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_updates,
                                           cfg.lr_gamma)
-    rng, sync = np.random.default_rng(0), _sync(device)
+    rng, sync = np.random.default_rng(0), sync_device(device)
 
     def step() -> None:
         optimisation_step(net, optimizer, scheduler, buffer.sample(batch_size, rng, device),
@@ -636,111 +543,3 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
     out["bench_s"] = time.perf_counter() - start
     out["sections_s"] = sections
     return out
-
-
-# -- the table -------------------------------------------------------------------------------
-STEP_LABELS = ("predict", "choose", "capture", "IG", "store", "fuse", "train")
-"""Short column names of :data:`ITERATION_STEPS`."""
-
-
-def _ms(x: float | None) -> str:
-    """Seconds as milliseconds, three significant digits (the tables' unit)."""
-    if x is None:
-        return "-"
-    ms = x * 1e3
-    return f"{ms:.0f}" if ms >= 100 else f"{ms:.3g}" if ms >= 0.1 else "<0.1"
-
-
-def _verdict(ok: bool | None) -> str:
-    return {True: "[green]PASS[/]", False: "[red]FAIL[/]", None: "-"}[ok]
-
-
-def _gpu(cuda: dict | None, key: str, preset: str | None = None) -> list[str]:
-    """The GPU column's cell, or no cell when no GPU ran."""
-    if cuda is None:
-        return []
-    value = cuda.get(key)
-    return [_ms(value[preset] if isinstance(value, dict) and preset else value)]
-
-
-def render_bench(result: dict) -> list:
-    """Rich renderables of a :func:`run_bench` result: the speed table (with the paper's
-    figure, the target and whether it holds, and each network figure's GFLOP/s and share
-    of GEMM), the seven steps of one iteration per preset, and how costs grow."""
-    from rich import box
-    from rich.table import Table
-    from rich.text import Text
-
-    cuda = result.get("cuda")
-    quick = ("\n--quick: 320x240 camera, fewer trials, training batch "
-             f"{QUICK_BATCH}: not the table's figures") if result["quick"] else ""
-    head = Text(f"{machine_line(result['machine'])}\nnetwork figures in "
-                f"{result['precision']}; GEMM fp32 {result['gemm_gflops']:.0f} / bf16 "
-                f"{result['gemm_gflops_bf16']:.0f} GFLOP/s CPU"
-                + (f", {cuda['gemm_gflops']:.0f} GFLOP/s GPU" if cuda else "")
-                + f"; bench took {result['bench_s']:.0f} s{quick}")
-    table = Table(title="Speed, 33 candidates: median of trials after warm-up",
-                  box=box.SIMPLE, caption="GFLOP/s: achieved (share of the GEMM rate). "
-                  "Paper: Table 1, CPU/GPU. Iteration: steps 1-7 of section 2.1.1.")
-    for col in ("figure", "CPU ms", *(["GPU ms"] if cuda else []), "GFLOP/s", "paper s",
-                "target", "holds"):
-        table.add_column(col)
-    ok, gpu_cols = result["checks"], [""] if cuda else []
-
-    def row(name: str, key: str, rate: str = "", preset: str | None = None) -> None:
-        paper, target = TARGETS.get(key, ("-", None))
-        value = result[key] if preset is None else result[key][preset]
-        table.add_row(name, _ms(value), *_gpu(cuda, key, preset), rate, paper,
-                      f"< {_ms(target)}" if target else "report", _verdict(ok.get(key)))
-
-    row("PC-NBV IG, paper net", "ig_prediction_pcnbv_s",
-        f"{result['ig_prediction_pcnbv_gflops']:.1f} "
-        f"({result['ig_prediction_pcnbv_gemm_share']:.0%})")
-    for n, t in result.get("ig_prediction_pcnbv_by_threads", {}).items():
-        table.add_row(f"  at {n} torch thread{'s' * (n != '1')}", _ms(t["median_s"]),
-                      *gpu_cols, "", "", "", "")
-    row("train N=32, paper", "train_step_paper_s")
-    row("train N=32, fast", "train_step_fast_s")
-    row("iteration, fast", "iteration_fast_s")
-    row("Voxel-NBV IG, 3 mm", "ig_prediction_voxel_s")
-    row(f"capture {result['camera']}", "capture_s")
-    row("Eq. 2 IG 30k vs 100k", "novelty_s")
-    for p in PRESETS:
-        row(f"iteration, {p}", "iteration_s", preset=p)
-    for p in PRESETS:
-        row(f"train N={result['train_batch'][p]}, {p}", "train_step_s",
-            f"{result['train_gflops'][p]:.1f} ({result['train_gemm_share'][p]:.0%})", p)
-
-    steps = Table(title="One SSL-NBV iteration, steps 1-7, ms (CPU)", box=box.SIMPLE)
-    steps.add_column("preset")
-    for name in STEP_LABELS:
-        steps.add_column(name)
-    steps.add_column("total")
-    for p in PRESETS:
-        split = result["iteration_steps"][p]
-        steps.add_row(p, *(_ms(split[s]) for s in ITERATION_STEPS), _ms(result["iteration_s"][p]))
-
-    sc = result["scaling"]
-    growth = Table(title="How costs grow, ms (CPU)", box=box.SIMPLE)
-    for col in ("|P^a| points", "Eq. 2 IG query", "PC-NBV IG (sample + forward)"):
-        growth.add_column(col)
-    for n, t in sc["novelty_s_by_accumulated"].items():
-        growth.add_row(f"{int(n):,}", _ms(t), _ms(sc["ig_prediction_pcnbv_s_by_accumulated"][n]))
-    voxel = Table(title="Voxel-NBV IG against candidates, ms (CPU)", box=box.SIMPLE)
-    voxel.add_column("candidates")
-    voxel.add_column("ms")
-    for c, t in sc["voxel_s_by_candidates"].items():
-        voxel.add_row(c, _ms(t))
-    precision = Table(title=f"Training step by precision, and T = {PAPER_T:,} iterations",
-                      box=box.SIMPLE)
-    for col in ("preset", "fp32 ms", "bf16 ms", "GFLOP/step", "of fp32 / bf16 GEMM",
-                "T iterations, h"):
-        precision.add_column(col)
-    for p in PRESETS:
-        by = result["train_step_s_by_precision"].get(p, {})
-        share = result["train_gemm_share_by_precision"][p]
-        precision.add_row(p, _ms(by.get("fp32")), _ms(by.get("bf16")),
-                          f"{result['train_gflop'][p]:.1f}",
-                          f"{share['fp32']:.0%} / {share['bf16']:.0%}",
-                          f"{result['projected_T_s'][p] / 3600:.1f}")
-    return [head, table, precision, steps, growth, voxel]
