@@ -96,7 +96,7 @@ def test_a_label_registered_outside_the_package_is_measured_by_evaluate(tmp_path
     finally:
         del LABELS["test_new_points"]
     assert code == 0, out
-    assert json_of(out)["label"] == "test_new_points"
+    assert json_of(out)["ig_label"] == "test_new_points"
     with open(tmp_path / "runs.csv") as fh:
         labels = [float(r["label"]) for r in csv.DictReader(fh) if r["step"] != "1"]
     assert all(x == int(x) for x in labels) and max(labels) > 1  # point counts, not shares

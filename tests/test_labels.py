@@ -112,7 +112,7 @@ def test_a_checkpoints_label_is_used_by_its_planner_and_its_fine_tuning(tmp_path
     code, out = invoke("evaluate", "--planner", "sslnbv", "--checkpoint", run / "checkpoint.pt",
                        "--plants", toy_objs[0], "--reps", "2", "--out", tmp_path / "e", "--json")
     assert code == 0, out
-    assert json_of(out)["label"] == "count"
+    assert json_of(out)["ig_label"] == "count"
     with open(tmp_path / "e" / "runs.csv") as fh:
         rows = list(csv.DictReader(fh))
     counts = [float(r["label"]) for r in rows if r["step"] != "1"]

@@ -72,3 +72,39 @@ def test_runs_csv_round_trip_for_paired_comparisons(tmp_path):
                            [0.01], [1.0, 0.4]) for r in range(2)]
     write_runs_csv(tmp_path / "runs.csv", records)
     assert read_runs_csv(tmp_path / "runs.csv") == {(1, 0): [0.3, 0.5], (1, 1): [0.3, 0.6]}
+
+
+def test_paired_comparison_known_answer():
+    from sslnbv.evaluation.stats import paired_comparison
+
+    base = np.array([[0.3, 0.5, 0.7], [0.3, 0.6, 0.8], [0.2, 0.4, 0.6], [0.3, 0.5, 0.9]])
+    better = base + np.array([[0, 0.1, 0.1], [0, 0.1, 0.0], [0, 0.2, 0.1], [0, 0.1, 0.1]])
+    c = paired_comparison(better, base)
+    assert c["n"] == 4
+    assert c["d_auc"] == pytest.approx(np.mean([0.2, 0.1, 0.3, 0.2]) / 3)
+    assert c["d_final"] == pytest.approx(0.075)
+    assert 0 < c["p_auc"] < 0.05 and c["d_auc_ci95"] > 0
+    assert paired_comparison(base, base)["p_auc"] == 1.0
+    with pytest.raises(ValueError, match="one shape"):
+        paired_comparison(base, base[:2])
+
+
+def test_compare_command_pairs_two_evaluations(tmp_path):
+    from test_cli import invoke
+
+    dirs = []
+    for planner in ("oracle", "random"):
+        d = tmp_path / planner
+        code, out = invoke("evaluate", "--planner", planner, "--plants", "toy", "--reps", "3",
+                           "--workers", "1", "--out", d)
+        assert code == 0, out
+        dirs.append(d)
+    code, out = invoke("compare", *dirs, "--out", tmp_path / "t.md")
+    assert code == 0, out
+    table = (tmp_path / "t.md").read_text()
+    assert "| oracle |" in table and "(reference)" in table and "p = " in table
+    other = tmp_path / "other"
+    code, out = invoke("evaluate", "--planner", "random", "--plants", "toy", "--reps", "2",
+                       "--workers", "1", "--out", other)
+    code, out = invoke("compare", dirs[0], other)
+    assert code == 2 and "other cycles" in out

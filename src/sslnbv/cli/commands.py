@@ -230,6 +230,30 @@ def plot(
 
 
 @command
+def compare(
+    dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate` "
+                                      "(same scenario, folds, reps and seed)."),
+    names: str | None = typer.Option(None, help="A name per directory, e.g. ours,random."),
+    against: int = typer.Option(0, help="Index of the directory the others are tested "
+                                "against (0: the first)."),
+    out: Path | None = typer.Option(None, help="Also write the table to this markdown file."),
+) -> None:
+    """One table of several planners with paired differences and p-values (t-test)."""
+    from sslnbv.evaluation.compare import comparison_markdown, comparison_rows
+
+    labels = _csv(names) or None
+    if labels is not None and len(labels) != len(dirs):
+        raise ValueError(f"--names gives {len(labels)} names for {len(dirs)} directories")
+    if not 0 <= against < len(dirs):
+        raise ValueError(f"--against must index one of the {len(dirs)} directories")
+    rows = comparison_rows(dirs, labels, against)
+    table = comparison_markdown(rows, rows[against]["name"])
+    if out is not None:
+        out.write_text(table)
+    console.print(table)
+
+
+@command
 def train(
     method: str = typer.Option("sslnbv", help="sslnbv (online, weakly supervised) or pcnbv "
                                              "(offline, strongly supervised)."),
@@ -304,14 +328,16 @@ def experiment(
 @command
 def demo(
     out: Path = typer.Option(Path("demo-out"), help="Where the report goes."),
-    seed: int = typer.Option(0, help="Seed of the run."),
+    seed: int = typer.Option(0, help="Seed of the cycles and the fine-tuning."),
+    workers: int = typer.Option(0, help="Worker processes (0: all cores)."),
 ) -> None:
-    """A short online SSL-NBV run on simulated tomatoes, evaluated against baselines."""
-    from sslnbv.evaluation.experiment import run_experiment
+    """The shipped SSL-NBV network against the classic planners on unseen tomatoes, online
+    fine-tuning on peppers, pictures of a scan: report.md in a few minutes."""
+    from sslnbv.evaluation.demo import run_demo
 
-    _validate(seed=(seed, 0))
+    _validate(seed=(seed, 0), workers=(workers, 0))
 
-    report = run_experiment("s1", out, "demo", seed)
+    report = run_demo(out, seed, workers or None)
     console.print(report.read_text())
     console.print(f"report written to {report}")
 

@@ -108,7 +108,7 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
     extra = {"folds": list(sets), "test_plants": [list(s) for s in sets.values()],
              "wall_time_s": round(time.perf_counter() - t0, 2), "seed": config.seed,
              "checkpoint": str(config.checkpoint) if config.checkpoint else None,
-             "label": label, "dataset": str(config.dataset) if config.dataset else None}
+             "ig_label": label, "dataset": str(config.dataset) if config.dataset else None}
     summary = write_results(Path(out_dir), records, scenario.name, planner, extra)
     if compare:
         from sslnbv.evaluation.figures import plot_recon_curves

@@ -54,8 +54,6 @@ class Budget:
 BUDGETS = {
     "tiny": Budget("tiny", (1,), 2, None, 24, CameraIntrinsics(160, 120),
                    ("random", "predefined", "oracle")),
-    "demo": Budget("fast", (1,), 12, 400, None, baselines=("random", "predefined", "oracle"),
-                   methods=("sslnbv",)),
     "fast": Budget("fast", (1,), 50, 5000, 2000),
     "paper": Budget("paper", None, 50, None, None),
 }

@@ -58,8 +58,27 @@ def paired_test(a: np.ndarray, b: np.ndarray) -> float:
     return float(stats.ttest_rel(a, b).pvalue)
 
 
+def paired_comparison(recon_a: np.ndarray, recon_b: np.ndarray) -> dict:
+    """Planner A against planner B on the same cycles (row i of each is one episode).
+
+    Returns the mean paired difference of each cycle's AUC (mean R over its views) and of
+    its final R, each with the half-width of its 95 % CI and the two-sided p-value of a
+    paired t-test (:func:`paired_test`).
+    """
+    a, b = np.asarray(recon_a, dtype=np.float64), np.asarray(recon_b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 2:
+        raise ValueError(f"paired curves must be two (runs, views) arrays of one shape, got "
+                         f"{a.shape} and {b.shape}")
+    out: dict[str, float] = {"n": float(len(a))}
+    for key, x, y in (("auc", a.mean(1), b.mean(1)), ("final", a[:, -1], b[:, -1])):
+        mean, ci = mean_ci95((x - y)[:, None])
+        out[f"d_{key}"], out[f"d_{key}_ci95"] = float(mean[0]), float(ci[0, 1] - mean[0])
+        out[f"p_{key}"] = paired_test(x, y)
+    return out
+
+
 def summarize(recon: np.ndarray, plan_times_s: np.ndarray) -> dict:
-    """The summary.json figures of one planner (CONTRACT.md).
+    """The summary.json figures of one planner (docs/dataset-format.md).
 
     Parameters
     ----------

@@ -89,7 +89,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     ValueError
         The file is truncated, corrupt, not a checkpoint, or of another format version.
     """
-    path = Path(path)
+    path = resolve_checkpoint(path)
     if not path.is_file():
         raise FileNotFoundError(
             f"no checkpoint at {path}: train one first (online SSL-NBV or offline PC-NBV), "
@@ -107,6 +107,19 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise ValueError(f"{path} says format {version} in its header and {ckpt['format']} "
                          f"inside; it is damaged: train again")
     return ckpt
+
+
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "models"
+"""The trained networks shipped with the package (:mod:`sslnbv.learning.pretrained`)."""
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """``path``, or the shipped network of that name (``s1-fold1``) where no such file
+    exists: a shipped name stands wherever a checkpoint path does."""
+    path = Path(path)
+    shipped = PRETRAINED_DIR / f"{path}.pt"
+    return shipped if not path.is_file() and path.parent == Path(".") and shipped.is_file() \
+        else path
 
 
 def _checked_body(path: Path, raw: bytes) -> tuple[int, bytes]:

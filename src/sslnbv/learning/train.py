@@ -10,7 +10,7 @@ from pathlib import Path
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.files import held_directory
-from sslnbv.learning.checkpoint import CHECKPOINT_NAME, load_checkpoint
+from sslnbv.learning.checkpoint import CHECKPOINT_NAME, load_checkpoint, resolve_checkpoint
 from sslnbv.learning.config import (
     OfflineConfig,
     SSLConfig,
@@ -55,7 +55,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose sslnbv or pcnbv")
-    if init is not None and not Path(init).is_file():
+    if init is not None and not resolve_checkpoint(init).is_file():
         raise FileNotFoundError(f"--init checkpoint not found: {init}")
     if dataset is not None:
         read_dataset_meta(dataset)  # fails clearly when it is not a dataset

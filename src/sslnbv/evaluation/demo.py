@@ -1,0 +1,199 @@
+"""``sslnbv demo`` (what ``make demo`` runs): a newcomer sees the learned planner work.
+
+Three parts, a few minutes on two CPU cores, all written to ``OUT/report.md``:
+
+1. the shipped SSL-NBV network of S1 fold 1 against Random, Pre-defined and Voxel-NBV on
+   that fold's test plants (never seen in training), on the same cycles (paired);
+2. online fine-tuning of that network on a new scenario (S2, peppers) with the weak,
+   self-supervised labels, and its learning curve;
+3. pictures of one scan by the learned planner.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sslnbv.env.factory import CycleFactory
+from sslnbv.evaluation.figures import plot_recon_curves
+from sslnbv.evaluation.harness import plan_episodes, run_episodes, summary_of
+from sslnbv.evaluation.stats import paired_comparison, views_to_text
+from sslnbv.learning.checkpoint import checkpoint_label
+from sslnbv.progress import progress_bar
+from sslnbv.world.scenarios import get_scenario
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What the demo runs; the defaults end in about four minutes on two cores."""
+
+    network: str = "s1-fold1"
+    """The shipped network (:mod:`sslnbv.learning.pretrained`) of S1 fold ``fold``."""
+    fold: int = 1
+    """S1 fold whose test plants the planners meet."""
+    cycles: int = 20
+    """Paired cycles per planner."""
+    baselines: tuple[str, ...] = ("random", "predefined", "voxel")
+    """Classic planners to beat."""
+    finetune_iterations: int = 150
+    """Online SSL-NBV iterations on S2 (robot motions, one weak label each)."""
+    finetune_eval_every: int = 25
+    """Iterations between two points of the fine-tuning learning curve."""
+    finetune_eval_cycles: int = 6
+    """Validation cycles per point of the learning curve."""
+
+
+def run_demo(out_dir: Path, seed: int = 0, workers: int | None = None,
+             cfg: DemoConfig | None = None) -> Path:
+    """Run the three parts of the demo and write ``out_dir/report.md``."""
+    cfg = cfg or DemoConfig()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    comparison = compare_planners(cfg, out_dir, seed, workers)
+    curve = finetune_s2(cfg, out_dir, seed)
+    pictures = scan_pictures(cfg, out_dir, seed)
+    return write_demo_report(out_dir, cfg, comparison, curve, pictures)
+
+
+def compare_planners(cfg: DemoConfig, out_dir: Path, seed: int, workers: int | None) -> dict:
+    """The shipped network and every baseline on the same cycles of the fold's test plants."""
+    s1 = get_scenario("s1")
+    test = s1.test_plants(cfg.fold)
+    episodes = plan_episodes(s1, {cfg.fold: test}, cfg.cycles, seed)
+    factory = CycleFactory(s1, test, label=checkpoint_label(cfg.network))
+    runs = [("sslnbv", {"checkpoint": cfg.network})] + [(b, {}) for b in cfg.baselines]
+    recon, summaries = {}, []
+    with progress_bar("demo: planners on S1 test plants", len(runs) * len(episodes)) as tick:
+        for name, kwargs in runs:
+            records = run_episodes(factory, name, episodes, kwargs, workers, tick)
+            recon[name] = np.array([r.recon_ratio for r in records])
+            summaries.append({**summary_of(records, "s1", name),
+                              "label": "SSL-NBV (shipped)" if name == "sslnbv" else name})
+    plot_recon_curves(summaries, out_dir / "recon_ratio.png",
+                      f"S1 fold {cfg.fold} test plants {', '.join(test)}: {cfg.cycles} "
+                      "paired cycles, mean and 95 % CI")
+    paired = {b: paired_comparison(recon["sslnbv"], recon[b]) for b in cfg.baselines}
+    return {"test_plants": list(test), "summaries": summaries, "paired": paired}
+
+
+def finetune_s2(cfg: DemoConfig, out_dir: Path, seed: int) -> list[tuple[int, float]]:
+    """Fine-tune the shipped network online on S2's training peppers; the learning curve
+    as (iteration, validation R after n views), iteration 0 being the S1 network."""
+    import csv
+
+    import torch
+
+    from sslnbv.learning.checkpoint import load_checkpoint, network_from_checkpoint
+    from sslnbv.learning.config import ssl_config
+    from sslnbv.learning.online import evaluate_cycles, make_rngs, train_sslnbv
+    from sslnbv.learning.train import provenance
+
+    s2 = get_scenario("s2")
+    label = checkpoint_label(cfg.network)
+    factory = CycleFactory(s2, s2.training_plants(1), label=label)
+    ssl = ssl_config("fast", "S2", iterations=cfg.finetune_iterations, label=label,
+                     views_per_cycle=s2.n_views, eval_every=cfg.finetune_eval_every,
+                     eval_cycles=cfg.finetune_eval_cycles,
+                     checkpoint_every=cfg.finetune_iterations)
+    device = torch.device("cpu")
+    net = network_from_checkpoint(load_checkpoint(cfg.network), device)
+    start = evaluate_cycles(net, factory, ssl.eval_cycles, ssl.views_per_cycle,
+                            make_rngs(seed)[2], device)  # the run's own validation cycles
+    run = out_dir / "finetune-s2"
+    with progress_bar("demo: online fine-tuning on S2 peppers", ssl.iterations) as tick:
+        train_sslnbv(ssl, factory, run, seed, init_checkpoint=cfg.network,
+                     progress=lambda row: tick(), device=device,
+                     provenance=provenance(s2, 1, s2.training_plants(1), Path(cfg.network)))
+    with open(run / "metrics.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["eval_recon"]]
+    curve = [(0, start)] + [(int(r["iteration"]), float(r["eval_recon"])) for r in rows]
+    plot_learning_curve(curve, out_dir / "finetune_s2.png")
+    return curve
+
+
+def plot_learning_curve(curve: list[tuple[int, float]], path: Path) -> Path:
+    """Validation R against fine-tuning iterations."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 3.6), dpi=120)
+    its, r = zip(*curve, strict=True)
+    ax.plot(its, r, marker="o")
+    ax.set_xlabel("online iterations on S2 (robot motions)")
+    ax.set_ylabel("validation R after n views")
+    ax.set_title("Fine-tuning the S1 network on peppers (S2), self-supervised")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def scan_pictures(cfg: DemoConfig, out_dir: Path, seed: int) -> list[str]:
+    """PNGs of one scan of a test plant by the shipped network (``sslnbv show``)."""
+    from sslnbv.evaluation.show import show_cycle
+
+    s1 = get_scenario("s1")
+    plant = s1.test_plants(cfg.fold)[0]
+    shown = show_cycle(s1, plant, "sslnbv", out_dir / "scan", seed=seed,
+                       checkpoint=cfg.network)
+    return [f"scan/{name}" for name in shown["pngs"]]
+
+
+def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
+                      curve: list[tuple[int, float]], pictures: list[str]) -> Path:
+    """``report.md`` in plain words, with the figures and the paired table."""
+    s = {x["planner"]: x for x in comparison["summaries"]}
+    ours = s["sslnbv"]
+    lines = [
+        "# sslnbv demo: a robot that learned where to look", "",
+        f"A simulated depth camera scans tomato plants it never saw in training "
+        f"({', '.join(comparison['test_plants'])}, S1 fold {cfg.fold}), "
+        f"{ours['views']} views per scan. The learned planner is the shipped "
+        f"network `{cfg.network}`: the PC-NBV network trained online, without any human "
+        f"label, on the other eight tomatoes (SSL-NBV). Every planner meets the same "
+        f"{cfg.cycles} plant poses and start views.", "",
+        "![reconstruction ratio per view](recon_ratio.png)", "",
+        "| planner | R after 2 / 4 / 6 / 10 views | views to 0.8 / 0.9 | AUC | "
+        "SSL-NBV's AUC gain (95 % CI) | p (paired t-test) |",
+        "|---|---|---|---|---|---|"]
+    for name, summ in s.items():
+        r = summ["recon_ratio_mean"]
+        gain = comparison["paired"].get(name)
+        cells = ("-", "-") if gain is None else (
+            f"{gain['d_auc']:+.3f} ± {gain['d_auc_ci95']:.3f}", f"{gain['p_auc']:.2g}")
+        lines.append(f"| {summ['label']} | {r[1]:.3f} / {r[3]:.3f} / {r[5]:.3f} / "
+                     f"{r[-1]:.3f} | {views_to_text(summ, 0.8)} / {views_to_text(summ, 0.9)}"
+                     f" | {summ['auc']:.3f} | {cells[0]} | {cells[1]} |")
+    ahead = [b for b, g in comparison["paired"].items() if g["d_auc"] > 0 and g["p_auc"] < 0.05]
+    lines += ["", f"**What it shows.** The learned planner reaches "
+              f"{ours['recon_ratio_mean'][3]:.0%} of the plant's surface after 4 views; it is "
+              f"significantly ahead (p < 0.05) of: {', '.join(ahead) or 'none'}. "
+              "AUC is the mean R over the views of a scan (higher: faster reconstruction).", "",
+              "## Learning on a new crop, online", "",
+              "![fine-tuning learning curve](finetune_s2.png)", "",
+              f"The same network then keeps learning on peppers (scenario S2) from its own "
+              f"captures: {cfg.finetune_iterations} robot motions, each labelled by what it "
+              f"added to the cloud (the `{checkpoint_label(cfg.network)}` IG label). "
+              f"Validation R after a scan: "
+              + ", ".join(f"{r:.3f} at {i}" for i, r in curve) + ".", "",
+              "## One scan, step by step", ""]
+    lines += [f"![{Path(p).stem}]({p})" for p in pictures]
+    lines += ["", "## Going further", "",
+              "- the paper's experiments: `sslnbv experiment s1 --budget fast --out runs/s1`",
+              "- train your own network: `sslnbv train --method sslnbv --scenario s1 --fold 2 "
+              "--preset fast --label log_count --out runs/fold2`",
+              "- any planner on any fold: `sslnbv evaluate --scenario s1 --planner sslnbv "
+              "--checkpoint 's1-fold{fold}' --out runs/eval`",
+              "- pictures of a scan: `sslnbv show --scenario s1 --plant T3 --planner sslnbv "
+              "--checkpoint s1-fold1 --out show`", ""]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines))
+    (out_dir / "demo.json").write_text(json.dumps(
+        {"comparison": comparison, "finetune_curve": curve, "pictures": pictures}, indent=1))
+    return path
