@@ -284,7 +284,7 @@ def _scene(ax: Any, shown: ShownCycle, n_plant: int) -> np.ndarray:
     _scatter(ax, _subsample(shown.ground_truth, n_plant)[0], 0.4, c="#3a8f3a", alpha=0.5)
     ax.quiver(pos[:, 0], pos[:, 1], pos[:, 2], axis[:, 0], axis[:, 1], axis[:, 2],
               length=0.08, color="#555555", lw=0.7, arrow_length_ratio=0.35)
-    _equal_axes(ax, np.vstack([pos, shown.ground_truth]), pad_m=0.05, zoom=1.3)
+    _equal_axes(ax, np.vstack([pos, shown.ground_truth]), pad_m=0.05, zoom=1.15)
     ax.view_init(elev=28, azim=-70)
     return pos
 
@@ -302,7 +302,7 @@ def draw_views(shown: ShownCycle, plt: Any) -> Any:
                         edgecolors="black", depthshade=False, vmin=1, vmax=len(shown.views))
     _draw_path(ax, shown, len(shown.views))
     _label_axes(ax)
-    fig.colorbar(points, ax=ax, shrink=0.55, pad=0.1, label="visit order (1 = start view)")
+    fig.colorbar(points, ax=ax, shrink=0.55, pad=0.14, label="visit order (1 = start view)")
     fig.suptitle(f"{shown.planner}: {len(shown.views)} of {len(pos)} candidate views "
                  f"(white: not visited; arrows: optical axes)", fontsize=10)
     return fig
@@ -359,7 +359,7 @@ def _gain_panel(ax: Any, shown: ShownCycle, k: int, norm: Any) -> None:
     _draw_path(ax, shown, k + 2)
     _label_axes(ax, ticks=False)
     best = gains[chosen]
-    ax.set_title(f"view {k + 2}: chose candidate {chosen} (score {best:.3g})", fontsize=8)
+    ax.set_title(f"view {k + 2}: chose candidate {chosen} (score {best:.4g})", fontsize=8)
 
 
 def draw_clouds(shown: ShownCycle, plt: Any) -> Any:
