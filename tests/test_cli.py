@@ -47,13 +47,13 @@ def test_scan_gives_ig_and_rising_ratio(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (("scan", "--plant", "T99", "--views", "0"), "unknown plant"),
     (("scan", "--plant", "toy", "--views", "0", "--pose", "1,2"), "--pose"),
-    (("scan", "--plant", "/nonexistent/plant.obj", "--views", "0"), "plant.obj"),
-    (("evaluate", "--planner", "nope", "--out", "/tmp/x"), "unknown planner"),
-    (("evaluate", "--planner", "sslnbv", "--plants", "toy", "--reps", "1", "--out", "/tmp/x",
-      "--checkpoint", "/nonexistent.pt"), "checkpoint"),
+    (("scan", "--plant", "{tmp}/missing/plant.obj", "--views", "0"), "plant.obj"),
+    (("evaluate", "--planner", "nope", "--out", "{tmp}/x"), "unknown planner"),
+    (("evaluate", "--planner", "sslnbv", "--plants", "toy", "--reps", "1", "--out", "{tmp}/x",
+      "--checkpoint", "{tmp}/missing.pt"), "checkpoint"),
 ])
-def test_bad_input_gives_one_clear_error(args, message):
-    code, out = invoke(*args)
+def test_bad_input_gives_one_clear_error(args, message, tmp_path):
+    code, out = invoke(*(a.format(tmp=tmp_path) for a in args))
     assert code == 2
     assert message in out and "Traceback" not in out
 

@@ -108,3 +108,17 @@ def test_compare_command_pairs_two_evaluations(tmp_path):
                        "--workers", "1", "--out", other)
     code, out = invoke("compare", dirs[0], other)
     assert code == 2 and "other cycles" in out
+
+
+def test_calibration_table_reads_a_threshold_not_reached_as_more_than_n():
+    from rich.console import Console
+
+    from sslnbv.evaluation.calibration import calibration_table
+
+    figs = {"views": 10, "views_to_0.8": 6, "views_to_0.9": None, "final_recon_ratio": 0.88,
+            "auc": 0.7, "recon_ratio_mean": [0.5] * 10}
+    report = {"scenario": "s1", "reps_per_class": 2, "classes": {"A": {"random": figs}}}
+    console = Console(width=120, record=True)
+    console.print(calibration_table(report))
+    text = console.export_text()
+    assert "> 10" in text and "None" not in text

@@ -1,4 +1,5 @@
-"""The ``sslnbv`` command line (CONTRACT.md). Each command is a thin layer over the library."""
+"""The ``sslnbv`` command line (README, "Commands"). Each command is a thin layer over the
+library."""
 
 from __future__ import annotations
 

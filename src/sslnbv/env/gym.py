@@ -14,18 +14,10 @@ import numpy as np
 from gymnasium import spaces
 
 from sslnbv.env.cycle import CycleState, ReconstructionCycle
+from sslnbv.geometry.cloud import sample_points
 
 WORLD_M = 10.0
 """Bound of the observation box: points lie within 10 m of the world origin."""
-
-
-def sample_cloud(points: np.ndarray, n_points: int, rng: np.random.Generator) -> np.ndarray:
-    """(n_points, 3) float32 drawn at random from ``points`` (with replacement only when
-    there are fewer points than asked for; zeros for an empty cloud)."""
-    if len(points) == 0:
-        return np.zeros((n_points, 3), dtype=np.float32)
-    idx = rng.choice(len(points), n_points, replace=len(points) < n_points)
-    return points[idx].astype(np.float32)
 
 
 class NBVEnv(gym.Env):
@@ -65,7 +57,7 @@ class NBVEnv(gym.Env):
         return self._obs(state), reward, terminated, False, self._info(state, invalid)
 
     def _obs(self, state: CycleState) -> dict[str, np.ndarray]:
-        return {"points": sample_cloud(state.accumulated, self.n_points, self.np_random),
+        return {"points": sample_points(state.accumulated, self.n_points, self.np_random),
                 "view_state": state.visited.astype(np.int8)}
 
     @staticmethod

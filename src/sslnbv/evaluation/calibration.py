@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import plan_episodes, run_episodes, summary_of
+from sslnbv.evaluation.stats import views_to_text
 from sslnbv.progress import progress_bar
 from sslnbv.world.scenarios import Scenario, get_scenario
 
@@ -21,20 +22,21 @@ def calibrate_plants(reps: int = 20, seed: int = 0, workers: int | None = None,
     """Random and Oracle curves per class, and whether the difficulty targets hold."""
     scen = scenario or get_scenario("s1")
     report: dict = {"scenario": scen.name, "reps_per_class": reps, "classes": {}}
-    with progress_bar("calibrating", len(CLASSES) * len(PLANNERS) * reps) as advance:
+    with progress_bar("calibrating", len(CLASSES) * len(PLANNERS) * reps) as progress:
         for cls, plants in CLASSES.items():
             factory = CycleFactory(scen, plants)
             episodes = plan_episodes(scen, {1: plants}, reps, seed)
             report["classes"][cls] = {
                 p: _figures(summary_of(run_episodes(factory, p, episodes, None, workers,
-                                                    advance), scen.name, p))
+                                                    progress), scen.name, p))
                 for p in PLANNERS}
     report["targets"] = targets(report["classes"])
     return report
 
 
 def _figures(summary: dict) -> dict:
-    keys = ("views_to_0.8", "views_to_0.9", "final_recon_ratio", "auc", "recon_ratio_mean")
+    keys = ("views", "views_to_0.8", "views_to_0.9", "final_recon_ratio", "auc",
+            "recon_ratio_mean")
     return {k: summary[k] for k in keys}
 
 
@@ -64,6 +66,6 @@ def calibration_table(report: dict):
         table.add_column(col)
     for cls, figs in report["classes"].items():
         for planner, f in figs.items():
-            table.add_row(cls, planner, str(f["views_to_0.8"]), str(f["views_to_0.9"]),
+            table.add_row(cls, planner, views_to_text(f, 0.8), views_to_text(f, 0.9),
                           f"{f['final_recon_ratio']:.3f}", f"{f['auc']:.3f}")
     return table

@@ -174,7 +174,7 @@ def summary_of(records: list[CycleRecord], scenario: str, planner: str) -> dict:
 
 def write_results(out_dir: Path, records: list[CycleRecord], scenario: str, planner: str,
                   extra: dict | None = None) -> dict:
-    """Write ``summary.json``, ``runs.csv`` and ``recon_ratio.png`` (CONTRACT.md)."""
+    """Write ``summary.json``, ``runs.csv`` and ``recon_ratio.png`` (docs/dataset-format.md)."""
     from sslnbv.evaluation.figures import plot_recon_curves
 
     out_dir = Path(out_dir)

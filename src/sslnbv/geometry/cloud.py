@@ -1,4 +1,5 @@
-"""Point-cloud processing (section 2.1.3): cleaning, VoxelGrid, range filter, SOR, PLY I/O.
+"""Point-cloud processing (section 2.1.3): cleaning, VoxelGrid, range filter, SOR, PLY I/O,
+and the fixed-size random sample a network or an RL agent sees (section 2.2.3).
 
 Clouds are plain ``(n, 3) float64`` arrays in metres; functions return new arrays.
 """
@@ -20,6 +21,32 @@ def as_cloud(points: np.ndarray) -> np.ndarray:
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"a point cloud must be an (n, 3) array, got shape {p.shape}")
     return p[np.all(np.isfinite(p), axis=1)]
+
+
+def sample_points(cloud: np.ndarray, n_points: int, rng: np.random.Generator) -> np.ndarray:
+    """Resize a cloud to exactly ``n_points`` by random choice (section 2.2.3).
+
+    Parameters
+    ----------
+    cloud : (n, 3) float
+        Accumulated point cloud P^a_t.
+    n_points : int
+        Points to return.
+    rng : numpy Generator
+        Source of the random choice.
+
+    Returns
+    -------
+    (n_points, 3) float32
+        Points drawn without replacement when n >= n_points, with replacement otherwise.
+        An empty cloud (P^a = {} at the start of learning, section 2.1.1) gives zeros.
+    """
+    cloud = np.asarray(cloud).reshape(-1, 3)
+    n = len(cloud)
+    if n == 0:
+        return np.zeros((n_points, 3), dtype=np.float32)
+    idx = rng.choice(n, size=n_points, replace=n < n_points)
+    return cloud[idx].astype(np.float32)
 
 
 def voxel_downsample(points: np.ndarray, voxel_size_m: float) -> np.ndarray:

@@ -24,7 +24,7 @@ class NetworkConfig:
     """The PC-NBV network (Zeng et al. 2020) as used by SSL-NBV, paper section 2.1.2.
 
     Widths not stated in the SSL-NBV paper come from the PC-NBV / PU-GAN design (see
-    ``shared/reference/anchors.md``, "PC-NBV network").
+    ``docs/references.md``, "PC-NBV network").
     """
 
     n_points: int = 512

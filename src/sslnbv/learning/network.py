@@ -36,6 +36,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812 - the usual name
 from torch import nn
 
+from sslnbv.geometry.cloud import sample_points as sample_points  # the trainers' import
 from sslnbv.learning.config import NetworkConfig
 
 M = TypeVar("M", bound=nn.Module)
@@ -83,32 +84,6 @@ def flushed_denormals() -> Iterator[None]:
         yield
     finally:
         torch.set_flush_denormal(False)
-
-
-def sample_points(cloud: np.ndarray, n_points: int, rng: np.random.Generator) -> np.ndarray:
-    """Resize a cloud to exactly ``n_points`` by random choice (section 2.2.3).
-
-    Parameters
-    ----------
-    cloud : (n, 3) float
-        Accumulated point cloud P^a_t.
-    n_points : int
-        Points to return.
-    rng : numpy Generator
-        Source of the random choice.
-
-    Returns
-    -------
-    (n_points, 3) float32
-        Points drawn without replacement when n >= n_points, with replacement otherwise.
-        An empty cloud (P^a = {} at the start of learning, section 2.1.1) gives zeros.
-    """
-    cloud = np.asarray(cloud).reshape(-1, 3)
-    n = len(cloud)
-    if n == 0:
-        return np.zeros((n_points, 3), dtype=np.float32)
-    idx = rng.choice(n, size=n_points, replace=n < n_points)
-    return cloud[idx].astype(np.float32)
 
 
 class _LinearBlock(nn.Module):

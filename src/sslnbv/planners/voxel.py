@@ -4,8 +4,8 @@ An occupancy grid over the plant's workspace is updated with every observed clou
 ray casting from the camera; each unvisited candidate is then scored by casting its rays
 through the grid and summing an information gain, and the best one is chosen. The paper
 follows Burusa et al. (2022); the parameters are those of the authors' later code
-(``/work/shared/reference/anchors.md``), the classic gains of Isler et al. (2016) are
-options. The kernels live in :mod:`sslnbv.planners.voxel_kernels`.
+(``docs/references.md``, "The authors' later code"), the classic gains of Isler et al.
+(2016) are options. The kernels live in :mod:`sslnbv.planners.voxel_kernels`.
 """
 
 from __future__ import annotations
@@ -347,7 +347,7 @@ class VoxelNBVPlanner(Planner):
 
     def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
         super().reset(cycle, rng)
-        bounds = getattr(cycle, "workspace_bounds_m", None)
+        bounds = cycle.workspace_bounds_m
         lo, hi = bounds if bounds is not None else (self.config.workspace_lo_m,
                                                     self.config.workspace_hi_m)
         self.grid = OccupancyGrid.empty(np.asarray(lo), np.asarray(hi),
@@ -358,7 +358,7 @@ class VoxelNBVPlanner(Planner):
 
     def integrate(self, state: CycleState) -> None:
         """Add the observations of ``state`` that are not in the map yet."""
-        camera = getattr(self.cycle, "camera", None)
+        camera = self.cycle.camera
         for obs in state.observations[self.n_integrated:]:
             endpoints, hit = scan_rays(obs.points, obs.pose, camera, self.config)
             self.grid.integrate(obs.pose.position_m, endpoints, hit, self.config)

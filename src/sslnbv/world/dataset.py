@@ -1,6 +1,6 @@
 """Pre-collected datasets (the real-robot path): every candidate view of plant poses.
 
-Layout (CONTRACT.md)::
+Layout (docs/dataset-format.md)::
 
     DIR/views.json                        candidate poses, position + quaternion xyzw
     DIR/dataset.json                      scenario, delta, voxel size (ours; optional)

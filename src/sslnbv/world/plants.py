@@ -35,7 +35,6 @@ TOY_ID = "toy"
 """A registry id for :func:`sslnbv.world.mesh.toy_plant` (no Helios; for tests)."""
 
 _LEAF = "mainstem.phytomer_parameters.leaf"
-_INFLO = "mainstem.phytomer_parameters.inflorescence"
 _INTERNODE = "mainstem.phytomer_parameters.internode"
 
 PHYLLOTAXY_DEG = (170.0, 190.0)

@@ -22,8 +22,8 @@ from sslnbv.world.mesh import PlantMesh
 class NoiseModel:
     """Depth-sensor artefacts; off in S1/S2, on in RW (section 2.2.2).
 
-    Axial noise follows the common structured-light model
-    ``sigma(z) = a + b (z - z0)^2`` (anchors.md, "Depth sensor").
+    Axial noise follows the common structured-light model of Nguyen et al. (2012),
+    ``sigma(z) = a + b (z - z0)^2`` (docs/references.md, "Depth sensor").
     """
 
     axial_sigma_m: float = 0.0012

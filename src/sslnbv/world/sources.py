@@ -68,7 +68,7 @@ class SimulatedSource(SensorSource):
 
 
 class DatasetSource:
-    """Replays one plant placement of a pre-collected dataset (CONTRACT.md format)."""
+    """Replays one plant placement of a pre-collected dataset (docs/dataset-format.md)."""
 
     def __init__(self, root: str | Path, plant: str, placement: str, scenario: Scenario) -> None:
         from sslnbv.world.scenarios import read_views_file
