@@ -149,3 +149,17 @@ def test_incremental_labels_equal_direct_computation(make_cycle):
             with_view = reconstruction_ratio(cycle.ground_truth,
                                              np.vstack([state.accumulated, fresh]), 0.003)
             assert cycle.coverage_gain(v) == pytest.approx(with_view - covered, abs=1e-12)
+
+
+def test_predefined_starts_on_the_zigzag_at_the_episodes_angle(small_s1):
+    from sslnbv.env.factory import CycleFactory
+    from sslnbv.evaluation.harness import Episode, run_episode
+    from sslnbv.world.scenarios import Placement
+
+    zig, factory = zigzag_views((11, 3)), CycleFactory(small_s1, ("toy",))
+    for start in (1, 14, 32):  # a1h2 and a5h3 are off the zigzag, a11h3 is on it
+        episode = Episode(1, 0, "toy", Placement((0, 0, 0), 0.0), start, 7)
+        record = run_episode(factory, episode, make_planner("predefined"))
+        assert record.views[0] == zig[start // 3]  # same angle, the zigzag's height
+        assert set(record.views) <= set(zig) and len(set(record.views)) == 10
+    assert make_planner("random").start_view(14) == 14  # other planners keep the episode's

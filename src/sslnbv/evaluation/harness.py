@@ -90,7 +90,7 @@ def start_episode(factory: CycleFactory, episode: Episode,
                          "measured; give the driver a ground_truth() method, use a scenario "
                          "that merges all views (--scenario rw), or record a dataset")
     planner.reset(cycle, planner_rng)
-    return cycle, cycle.reset(episode.start_view)
+    return cycle, cycle.reset(planner.start_view(episode.start_view))
 
 
 def run_episode(factory: CycleFactory, episode: Episode, planner: Planner) -> CycleRecord:

@@ -44,6 +44,11 @@ class Planner:
         self.cycle = cycle
         self.rng = rng
 
+    def start_view(self, view: int) -> int:
+        """The view a cycle starts from, given the episode's random ``view``: that view
+        for every planner whose protocol does not fix its own (called after ``reset``)."""
+        return view
+
     def select(self, state: CycleState) -> int:
         """Index of the next view; must be an unvisited candidate."""
         raise NotImplementedError

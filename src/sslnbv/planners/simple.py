@@ -34,7 +34,13 @@ def zigzag_views(grid_shape: tuple[int, int]) -> list[int]:
 @register_planner("predefined")
 class PredefinedPlanner(Planner):
     """The zigzag of 11 views; each cycle visits n of them, drawn without repetition and in
-    random order (section 2.2.4, planner 4)."""
+    random order (section 2.2.4, planner 4).
+
+    All n views come from the zigzag, the first one included, as in the paper: a cycle
+    starts at the zigzag view of the episode's start angle (so the start stays random
+    over episodes and at the angle every other planner starts from), then visits the
+    other zigzag views in random order.
+    """
 
     def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
         super().reset(cycle, rng)
@@ -42,10 +48,14 @@ class PredefinedPlanner(Planner):
         if grid is None:
             raise ValueError("the pre-defined planner needs a cylinder candidate grid "
                              "(angles x heights); custom view sets have none")
-        self.sequence = list(rng.permutation(zigzag_views(grid)))
+        self.zigzag = zigzag_views(grid)
+        self.sequence = list(rng.permutation(self.zigzag))
+
+    def start_view(self, view: int) -> int:
+        n_heights = self.cycle.grid_shape[1]  # type: ignore[index] - checked in reset
+        return self.zigzag[view // n_heights]  # index = angle * n_heights + height
 
     def select(self, state: CycleState) -> int:
-        # The start view is random; after it, the remaining zigzag views in random order.
         for view in self.sequence:
             if not state.visited[view]:
                 return int(view)
