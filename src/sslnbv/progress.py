@@ -13,7 +13,8 @@ console = Console(stderr=True)
 
 @contextmanager
 def progress_bar(description: str, total: int) -> Iterator:
-    """A context giving ``advance()``: call it once per finished unit of work."""
+    """A context giving ``progress()``: call it once per finished unit of work (every
+    ``progress`` callback of the package)."""
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console, transient=False) as bar:
         task = bar.add_task(description, total=total)

@@ -167,8 +167,8 @@ def collect(
             name = Path(plant).stem if Path(plant).suffix else plant
             for placement in default_placements(scen, poses, rng):
                 sources[(name, placement.label())] = factory.source(plant, placement, rng)
-        with progress_bar("collecting views", len(sources) * scen.n_candidates) as advance:
-            collect_dataset(out, scen, sources, on_view=advance)
+        with progress_bar("collecting views", len(sources) * scen.n_candidates) as progress:
+            collect_dataset(out, scen, sources, progress=progress)
     console.print(f"dataset written to {out} ({len(sources)} plant poses)")
 
 

@@ -93,13 +93,13 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
         prepare_run_dir(Path(out_dir), resume, overwrite, scenario.n_candidates)
         factory.check_plants()
         with progress_bar(f"training {method} on {scenario.name} fold {fold}",
-                          total) as advance:
-            def tick(row: dict) -> None:
+                          total) as bar:
+            def progress(row: dict) -> None:  # one unit: an iteration, or an epoch
                 if method == "sslnbv" or row.get("epoch") is not None:
-                    advance()
+                    bar()
 
             path = trainer(factory, out_dir, seed, init_checkpoint=init, resume=resume,
-                           progress=tick, provenance=provenance(scenario, fold, train_plants,
+                           progress=progress, provenance=provenance(scenario, fold, train_plants,
                                                                 init))
     ckpt = load_checkpoint(path)
     return {"method": method, "scenario": scenario.name, "fold": fold, "preset": preset,

@@ -26,9 +26,10 @@ from sslnbv.world.sources import ViewSource
 
 def collect_dataset(out_dir: Path, scenario: Scenario,
                     sources: dict[tuple[str, str], ViewSource],
-                    on_view: Callable[[], None] | None = None) -> Path:
+                    progress: Callable[[], None] | None = None) -> Path:
     """Write every candidate view of every (plant, placement-label) source to ``out_dir``
-    (a mesh file's plant under its file name's stem, see :func:`plant_label`)."""
+    (a mesh file's plant under its file name's stem, see :func:`plant_label`);
+    ``progress()`` is called after each view."""
     out_dir = Path(out_dir)
     plants = {p for p, _ in sources}
     labels = {plant_label(p) for p in plants}
@@ -45,8 +46,8 @@ def collect_dataset(out_dir: Path, scenario: Scenario,
         d = out_dir / plant_label(plant) / label
         for i in range(len(source.candidates)):
             write_ply(d / f"view_{i}.ply", source.capture(i))
-            if on_view is not None:
-                on_view()
+            if progress is not None:
+                progress()
         gt = source.ground_truth()
         if gt is not None and not scenario.ground_truth_from_views:
             write_ply(d / "ground_truth.ply", gt)
