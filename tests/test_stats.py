@@ -108,6 +108,8 @@ def test_compare_command_pairs_two_evaluations(tmp_path):
                        "--workers", "1", "--out", other)
     code, out = invoke("compare", dirs[0], other)
     assert code == 2 and "other cycles" in out
+    code, out = invoke("compare", *dirs, "--folds", "2")
+    assert code == 2 and "no cycles of folds [2]" in out
 
 
 def test_calibration_table_reads_a_threshold_not_reached_as_more_than_n():

@@ -237,6 +237,7 @@ def compare(
     against: int = typer.Option(0, help="Index of the directory the others are tested "
                                 "against (0: the first)."),
     out: Path | None = typer.Option(None, help="Also write the table to this markdown file."),
+    folds: str | None = typer.Option(None, help="Only these folds' cycles, e.g. 1 or 1,3."),
 ) -> None:
     """One table of several planners with paired differences and p-values (t-test)."""
     from sslnbv.evaluation.compare import comparison_markdown, comparison_rows
@@ -246,7 +247,7 @@ def compare(
         raise ValueError(f"--names gives {len(labels)} names for {len(dirs)} directories")
     if not 0 <= against < len(dirs):
         raise ValueError(f"--against must index one of the {len(dirs)} directories")
-    rows = comparison_rows(dirs, labels, against)
+    rows = comparison_rows(dirs, labels, against, [int(f) for f in _csv(folds)] or None)
     table = comparison_markdown(rows, rows[against]["name"])
     if out is not None:
         out.write_text(table)

@@ -13,22 +13,26 @@ import numpy as np
 
 from sslnbv.evaluation.crossval import load_summaries
 from sslnbv.evaluation.harness import read_runs_csv
-from sslnbv.evaluation.stats import paired_comparison, views_to_text
+from sslnbv.evaluation.stats import paired_comparison, summarize, views_to_text
 
 REPORT_VIEWS = (2, 4, 6, 10)
 """Views at which a table reads R."""
 
 
-def paired_curves(dirs: list[Path]) -> list[np.ndarray]:
-    """The (cycles, views) R curves of each result directory, rows in one episode order.
+def paired_curves(dirs: list[Path], folds: list[int] | None = None) -> list[np.ndarray]:
+    """The (cycles, views) R curves of each result directory, rows in one episode order;
+    ``folds``: only those folds' cycles.
 
     Raises
     ------
     ValueError
-        If the directories did not run the same episodes.
+        If the directories did not run the same episodes (of ``folds``).
     """
-    runs = [read_runs_csv(Path(d) / "runs.csv") for d in dirs]
+    runs = [{k: c for k, c in read_runs_csv(Path(d) / "runs.csv").items()
+             if folds is None or k[0] in folds} for d in dirs]
     keys = sorted(runs[0])
+    if not keys:
+        raise ValueError(f"{dirs[0]} has no cycles of folds {folds}")
     for d, r in zip(dirs, runs, strict=True):
         if sorted(r) != keys:
             raise ValueError(f"{d} ran other cycles than {dirs[0]}: compare results of one "
@@ -37,15 +41,15 @@ def paired_curves(dirs: list[Path]) -> list[np.ndarray]:
 
 
 def comparison_rows(dirs: list[Path], names: list[str] | None = None,
-                    against: int = 0) -> list[dict]:
-    """One row per result directory: its curve figures and its paired difference from
-    ``dirs[against]`` (AUC and final R, 95 % CI half-width and p)."""
-    summaries = load_summaries(dirs)
-    curves = paired_curves(dirs)
-    names = names or [s.get("label") or s["planner"] for s in summaries]
+                    against: int = 0, folds: list[int] | None = None) -> list[dict]:
+    """One row per result directory: its curve figures (over ``folds``' cycles, default
+    all) and its paired difference from ``dirs[against]`` (AUC and final R, 95 % CI
+    half-width and p)."""
+    curves = paired_curves(dirs, folds)
+    names = names or [s.get("label") or s["planner"] for s in load_summaries(dirs)]
     rows = []
-    for name, s, c in zip(names, summaries, curves, strict=True):
-        rows.append({"name": name, "summary": s,
+    for name, c in zip(names, curves, strict=True):
+        rows.append({"name": name, "summary": summarize(c, np.zeros(0)),
                      "paired": None if c is curves[against]
                      else paired_comparison(curves[against], c)})
     return rows
