@@ -153,3 +153,15 @@ def test_resume_is_exact_on_the_real_environment(make_cycle, tmp_path):
     a, b = load_checkpoint(straight), load_checkpoint(resumed)
     assert a["n_candidates"] == 33
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+
+
+def test_snapshots_are_the_run_at_their_iteration(tmp_path):
+    cfg = ssl_config("tiny", iterations=10, snapshot_at=(3, 7, 50))
+    train_sslnbv(cfg, fake_factory, tmp_path / "long", rng_seed=2, device=CPU)
+    kept = sorted(p.name for p in (tmp_path / "long").glob("checkpoint-*.pt"))
+    assert kept == ["checkpoint-3.pt", "checkpoint-7.pt"]  # 50 is beyond T = 10
+    snap = load_checkpoint(tmp_path / "long" / "checkpoint-7.pt")
+    assert snap["iteration"] == 7 and snap["annotations"] == 7
+    short = load_checkpoint(train_sslnbv(ssl_config("tiny", iterations=7), fake_factory,
+                                         tmp_path / "short", rng_seed=2, device=CPU))
+    assert all(torch.equal(snap["model"][k], short["model"][k]) for k in short["model"])

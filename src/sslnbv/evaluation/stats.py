@@ -85,7 +85,7 @@ def summarize(recon: np.ndarray, plan_times_s: np.ndarray) -> dict:
     recon : (n_runs, n_views) float
         R after each view of each cycle.
     plan_times_s : (k,) float
-        Planning time of every planner decision.
+        Planning time of every planner decision (median, mean and sample std kept).
     """
     mean, ci = mean_ci95(recon)
     return {
@@ -99,4 +99,6 @@ def summarize(recon: np.ndarray, plan_times_s: np.ndarray) -> dict:
         "auc": round(area_under_curve(mean), 6),
         "plan_time_s_median": float(np.median(plan_times_s)) if len(plan_times_s) else 0.0,
         "plan_time_s_mean": float(np.mean(plan_times_s)) if len(plan_times_s) else 0.0,
+        "plan_time_s_std": float(np.std(plan_times_s, ddof=1)) if len(plan_times_s) > 1
+        else 0.0,
     }

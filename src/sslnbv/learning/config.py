@@ -108,6 +108,11 @@ class SSLConfig:
     """Validation cycles (fixed seed, training-distribution plants) per evaluation."""
     checkpoint_every: int = 1000
     """Iterations between checkpoints (one is always written at the end)."""
+    snapshot_at: tuple[int, ...] = ()
+    """Iterations after which a copy of the checkpoint is kept as
+    ``checkpoint-<iteration>.pt``: the networks of the annotation-efficiency curves
+    (Figs. 8 and 11), taken at fixed ratios A_ssl / A_off. Those beyond T are never
+    reached."""
 
 
 @dataclass(frozen=True)

@@ -79,7 +79,7 @@ def train_sslnbv(
     env_factory : callable
         ``env_factory(rng) -> ReconstructionCycle`` of a random training plant and pose.
     out_dir : path
-        Receives ``metrics.csv`` and ``checkpoint.pt``.
+        Receives ``metrics.csv``, ``checkpoint.pt`` and the ``cfg.snapshot_at`` copies.
     rng_seed : int
         Seeds every generator of the run (ignored on resume: the checkpoint's are used).
     init_checkpoint : path, optional
@@ -163,6 +163,8 @@ def train_sslnbv(
             progress(row)
         if run.iteration % cfg.checkpoint_every == 0 or run.iteration == cfg.iterations:
             save_checkpoint(out_dir / CHECKPOINT_NAME, _payload(run, cfg))
+        if run.iteration in cfg.snapshot_at:  # Figs. 8 / 11: the net at a fixed A_ssl
+            save_checkpoint(out_dir / snapshot_name(run.iteration), _payload(run, cfg))
     metrics.close()
     path = out_dir / CHECKPOINT_NAME
     if not path.exists():  # resumed a run that was already finished
@@ -171,6 +173,11 @@ def train_sslnbv(
 
 
 # -- the pieces the loop uses ---------------------------------------------------------------
+def snapshot_name(iteration: int) -> str:
+    """File name of the copy of the checkpoint kept at ``iteration`` (``cfg.snapshot_at``)."""
+    return f"checkpoint-{iteration}.pt"
+
+
 def optimisation_step(net: PCNBVNet, optimizer: torch.optim.Optimizer,
                       scheduler: torch.optim.lr_scheduler.LRScheduler | None,
                       batch: ReplayBatch, weak: bool) -> float:
@@ -349,7 +356,8 @@ def restore_training(out_dir: Path, method: str, cfg: Any, lr_step: int, capacit
     return ckpt, net, optimizer, scheduler, buffer, rngs, torch_gen
 
 
-RESUME_MAY_CHANGE = ("iterations", "epochs", "eval_every", "eval_cycles", "checkpoint_every")
+RESUME_MAY_CHANGE = ("iterations", "epochs", "eval_every", "eval_cycles", "checkpoint_every",
+                     "snapshot_at")
 """Config fields that may differ between a run and its resumption without a warning."""
 
 
