@@ -126,3 +126,10 @@ def test_a_bad_setting_gives_one_clear_error(tmp_path, setting, message):
                        "--out", tmp_path)
     assert code == 2 and message in out and "Traceback" not in out
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_evaluate_help_lists_every_registered_planner():
+    code, out = invoke("evaluate", "--help")
+    assert code == 0
+    text = "".join(c for c in out if not c.isspace() and c != "\u2502")  # unwrapped, unboxed
+    assert ",".join(planner_names()) in text
