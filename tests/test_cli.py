@@ -78,7 +78,7 @@ def test_collect_then_evaluate_on_the_dataset(tmp_path):
 def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs):
     run = tmp_path / "run"
     code, out = invoke("train", "--method", "sslnbv", "--preset", "tiny", "--plants",
-                       ",".join(toy_objs), "--out", run, "--json")
+                       toy_objs[1], "--out", run, "--json")  # evaluated on the other plant
     assert code == 0, out
     assert json_of(out)["annotations"] == 24
     assert (run / "checkpoint.pt").is_file() and (run / "metrics.csv").is_file()
@@ -95,9 +95,19 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
                     plants=tuple(toy_objs), folds=((toy_objs[0],),))
     report = run_experiment("s1", tmp_path, "tiny", scenario=world)
     text = report.read_text()
-    for planner in ("random", "predefined", "oracle", "sslnbv", "pcnbv"):
-        assert f"| {planner} |" in text
-    assert (tmp_path / "recon_ratio.png").is_file()
+    rows = {line.split(" | ")[0][2:]: line for line in text.splitlines() if "|" in line}
+    for planner in ("random", "predefined", "oracle", "pcnbv"):  # each against SSL-NBV
+        assert rows[planner].count("p = ") == 2  # AUC and R(final)
+    assert "(reference)" in rows["sslnbv"] and "two-sided paired t-test" in text
+    timing = [line for line in text.splitlines() if line.startswith(("| CPU (", "| GPU ("))]
+    assert [line.split(" | ")[1] for line in timing] == ["sslnbv", "pcnbv"]  # Table 1
+    assert all(" ± " in line for line in timing)
+    for name in ("recon_ratio.png", "annotation_efficiency.png"):
+        assert (tmp_path / name).is_file()
+    # Fig. 8: the network kept at A_ssl = 2 % of A_off = F x M (tiny: F = 24, M = 33)
+    a_ssl = round(0.02 * 24 * 33)
+    assert (tmp_path / "fold1" / "sslnbv" / f"checkpoint-{a_ssl}.pt").is_file()
+    assert f"| 0.020 | {a_ssl} |" in text and "training stops" in text
 
 
 def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
@@ -114,6 +124,7 @@ def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
     for planner in ("random", "predefined", "oracle", "sslnbv", "pcnbv"):
         assert f"| {planner} |" in text
     assert "None" not in text  # a threshold never reached reads "> 15"
+    assert "Annotation efficiency (Fig. 11)" in text
     assert (tmp_path / "rw" / "dataset" / "views.json").is_file()
     finetuned = tmp_path / "rw" / "fold1"
     assert {p.name for p in finetuned.iterdir()} == {"sslnbv-finetuned", "pcnbv-finetuned"}

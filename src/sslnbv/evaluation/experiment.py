@@ -19,14 +19,24 @@ from pathlib import Path
 
 import numpy as np
 
+from sslnbv.evaluation.compare import comparison_markdown, comparison_rows
 from sslnbv.evaluation.crossval import evaluate_planner
+from sslnbv.evaluation.efficiency import (
+    annotation_efficiency,
+    efficiency_markdown,
+    plot_efficiency,
+    snapshot_iterations,
+)
 from sslnbv.evaluation.figures import plot_recon_curves
-from sslnbv.evaluation.stats import views_to_text
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.learning.train import train_method
 from sslnbv.world.scenarios import Scenario, get_scenario
 
-BASELINES = ("random", "predefined", "voxel", "ig-oracle", "oracle")
+BASELINES = ("random", "predefined", "voxel", "voxel-grid", "ig-oracle", "oracle")
+"""``voxel-grid`` is Voxel-NBV as the authors ran it (gain over the whole grid, the paper's
+baseline), ``voxel`` ours (gain near the surface)."""
+TIMED = ("sslnbv", "pcnbv", "voxel", "voxel-grid")
+"""Planners of Table 1 (IG-prediction time), where an experiment ran them."""
 
 
 @dataclass(frozen=True)
@@ -80,16 +90,32 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
 
 
 def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int, seed: int,
-           init: Path | None = None, dataset: Path | None = None) -> dict:
-    """``method`` trained at the budget's size: T iterations (SSL-NBV) or F samples."""
+           init: Path | None = None, dataset: Path | None = None,
+           snapshots: tuple[int, ...] = ()) -> dict:
+    """``method`` trained at the budget's size: T iterations (SSL-NBV) or F samples;
+    SSL-NBV keeps its network at the iterations ``snapshots``."""
+    keep = (f"snapshot_at={','.join(map(str, snapshots))}",) if snapshots else ()
     return train_method(method, scenario, out_dir, fold=fold, preset=b.preset, seed=seed,
-                        dataset=dataset, init=init,
+                        dataset=dataset, init=init, settings=keep,
                         iterations=b.iterations if method == "sslnbv" else None,
                         samples=b.pcnbv_samples if method == "pcnbv" else None)
 
 
+def _train_fold(scenario: Scenario, b: Budget, dirs: dict[str, Path], fold: int, seed: int,
+                init: dict[str, Path] | None = None, dataset: Path | None = None) -> dict:
+    """Each method of ``dirs`` into its directory, PC-NBV first: its A_off = F x M sets
+    where SSL-NBV keeps its network (Figs. 8 / 11)."""
+    runs: dict[str, dict] = {}
+    for m in sorted(dirs, key=lambda name: name != "pcnbv"):
+        a_off = runs.get("pcnbv", {}).get("annotations")
+        keep = snapshot_iterations(a_off) if m == "sslnbv" and a_off else ()
+        runs[m] = _train(m, scenario, b, dirs[m], fold, seed, (init or {}).get(m), dataset,
+                         keep)
+    return runs
+
+
 def _train_pair(scenario: Scenario, b: Budget, out: Path, fold: int, seed: int) -> dict:
-    return {m: _train(m, scenario, b, out / f"fold{fold}" / m, fold, seed) for m in b.methods}
+    return _train_fold(scenario, b, {m: out / f"fold{fold}" / m for m in b.methods}, fold, seed)
 
 
 def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int, workers: int | None,
@@ -99,10 +125,11 @@ def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int, workers: 
     runs = [(p, p, None) for p in b.baselines] + [(n, n.split(":")[0], c)
                                                    for n, c in learned.items()]
     for label, planner, ckpt in runs:
-        s = evaluate_planner(scenario, planner, out / "eval" / label.replace(":", "-"),
-                             checkpoint=ckpt, folds=list(_folds(scenario, b)), reps=b.reps,
-                             dataset=dataset, seed=seed, workers=workers)
-        s["label"] = label
+        where = out / "eval" / label.replace(":", "-")
+        s = evaluate_planner(scenario, planner, where, checkpoint=ckpt,
+                             folds=list(_folds(scenario, b)), reps=b.reps, dataset=dataset,
+                             seed=seed, workers=workers)
+        s["label"], s["eval_dir"] = label, str(where)
         summaries.append(s)
     plot_recon_curves(summaries, out / "recon_ratio.png")
     return summaries
@@ -117,7 +144,23 @@ def _s1(scenario, b, out, seed, workers, init) -> dict:
     tmpl = {m: out / "fold{fold}" / m / "checkpoint.pt" for m in b.methods}
     summaries = _evaluate_all(scenario, b, out, seed, workers, tmpl)
     learning_curve(out, _folds(scenario, b)[0], out / "learning_curve.png")
-    return {"summaries": summaries, "training": trained}
+    return {"summaries": summaries, "training": trained,
+            **_efficiency(scenario, b, out, seed, workers, trained, "sslnbv", "Fig. 8")}
+
+
+def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int, workers: int | None,
+                trained: dict, run_name: str, figure: str, dataset: Path | None = None) -> dict:
+    """Figs. 8 / 11 on the first fold: SSL-NBV's kept networks against PC-NBV on its test
+    plants; nothing where the budget trains only one of them."""
+    k = _folds(scenario, b)[0]
+    if not {"sslnbv", "pcnbv"} <= set(trained[k]):
+        return {}
+    result = annotation_efficiency(scenario, out / f"fold{k}" / run_name, out / "eval" / "pcnbv",
+                                   out / "efficiency", k, trained[k]["pcnbv"]["annotations"],
+                                   reps=b.reps, seed=seed, workers=workers, dataset=dataset)
+    plot_efficiency(result, out / "annotation_efficiency.png",
+                    f"{figure}: annotation efficiency, {scenario.name.upper()} fold {k}")
+    return {"efficiency": result, "efficiency_figure": figure}
 
 
 def _s1_checkpoints(out: Path, b: Budget, seed: int, init: Path | None) -> dict[str, Path]:
@@ -131,11 +174,8 @@ def _s1_checkpoints(out: Path, b: Budget, seed: int, init: Path | None) -> dict[
 
 def _finetune(scenario, b, out, seed, base: dict[str, Path], methods: tuple[str, ...],
               dataset=None) -> dict:
-    trained = {}
-    for k in _folds(scenario, b):
-        trained[k] = {m: _train(m, scenario, b, out / f"fold{k}" / f"{m}-finetuned", k, seed,
-                                init=base[m], dataset=dataset) for m in methods}
-    return trained
+    return {k: _train_fold(scenario, b, {m: out / f"fold{k}" / f"{m}-finetuned" for m in methods},
+                           k, seed, base, dataset) for k in _folds(scenario, b)}
 
 
 def _s2(scenario, b, out, seed, workers, init) -> dict:
@@ -164,11 +204,18 @@ def _rw(scenario, b, out, seed, workers, init) -> dict:
     learned = {m: out / "fold{fold}" / f"{m}-finetuned" / "checkpoint.pt"
                for m in ("sslnbv", "pcnbv")}
     summaries = _evaluate_all(scenario, b, out, seed, workers, learned, dataset)
-    return {"summaries": summaries, "training": trained}
+    return {"summaries": summaries, "training": trained,
+            **_efficiency(scenario, b, out, seed, workers, trained, "sslnbv-finetuned",
+                          "Fig. 11", dataset)}
 
 
 def learning_curve(out: Path, fold: int, path: Path) -> Path | None:
-    """Fig. 8: SSL-NBV's held-out R against its annotations, PC-NBV's A_off marked."""
+    """SSL-NBV's validation score during training against its annotations A_ssl.
+
+    The score is the trainer's ``eval_recon``: mean final R of greedy cycles on fixed
+    validation cycles of the *training* plants, not the fold's test plants; the paper's
+    Fig. 8 on the test plants is :func:`~sslnbv.evaluation.efficiency.plot_efficiency`.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -181,7 +228,7 @@ def learning_curve(out: Path, fold: int, path: Path) -> Path | None:
         return None
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
     ax.plot([int(r["annotations"]) for r in rows], [float(r["eval_recon"]) for r in rows],
-            marker="o", ms=3, label="SSL-NBV (validation R after n views)")
+            marker="o", ms=3, label="SSL-NBV (validation R, training plants)")
     ax.set_xlabel("annotations A_ssl (robot motions)")
     ax.set_ylabel("reconstruction ratio")
     ax.grid(alpha=0.3)
@@ -193,28 +240,82 @@ def learning_curve(out: Path, fold: int, path: Path) -> Path | None:
 
 
 def write_report(out_dir: Path, scenario: Scenario, budget: str, sections: dict) -> Path:
-    """``report.md``: the curves' figures, a planner table and the annotation counts."""
+    """``report.md``: the curves, the planners with SSL-NBV's paired differences, the
+    IG-prediction times (Table 1), the annotation efficiency (Figs. 8 / 11), training."""
+    out_dir = Path(out_dir)
+    summaries = sections["summaries"]
     lines = [f"# Experiment {scenario.name.upper()} (budget `{budget}`)", "",
-             "![reconstruction ratio](recon_ratio.png)", ""]
+             "![reconstruction ratio](recon_ratio.png)", "", "## Planners", "",
+             *_planner_table(summaries), "", "## IG-prediction time (Table 1)", "",
+             *timing_markdown(summaries, summaries[_reference(summaries)]["label"])]
+    if "efficiency" in sections:
+        lines += ["", f"## Annotation efficiency ({sections['efficiency_figure']})", "",
+                  "![annotation efficiency](annotation_efficiency.png)", "",
+                  *efficiency_markdown(sections["efficiency"])]
     if (out_dir / "learning_curve.png").is_file():
-        lines += ["![learning curve](learning_curve.png)", ""]
-    lines += ["| planner | views to 0.8 | views to 0.9 | final R | AUC | plan time (s, median) |",
-              "|---|---|---|---|---|---|"]
-    for s in sections["summaries"]:
-        lines.append(f"| {s.get('label', s['planner'])} | {views_to_text(s, 0.8)} | "
-                     f"{views_to_text(s, 0.9)} | "
-                     f"{s['final_recon_ratio']:.3f} | {s['auc']:.3f} | "
-                     f"{s['plan_time_s_median']:.4f} |")
-    lines += ["", "## Training", "", "| fold | method | iterations | annotations | wall time (s) |",
-              "|---|---|---|---|---|"]
-    for fold, runs in sections["training"].items():
+        lines += ["", "![learning curve](learning_curve.png)", "",
+                  "Training curve: SSL-NBV's validation score (final R of fixed cycles of "
+                  "the training plants, not the test fold) against its annotations."]
+    lines += ["", *_training_table(sections["training"]), "",
+              f"Test plants per fold: {json.dumps(summaries[0]['test_plants'])}; "
+              f"{summaries[0]['repetitions']} cycles per planner on the same poses and start "
+              "views (paired seeds)."]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    (out_dir / "experiment.json").write_text(json.dumps(sections, indent=1, default=str))
+    return path
+
+
+def _reference(summaries: list[dict]) -> int:
+    """Index of the SSL-NBV the others are tested against: the last one (S2's fine-tuned
+    network), else the first planner."""
+    hits = [i for i, s in enumerate(summaries) if s["label"].startswith("sslnbv")]
+    return hits[-1] if hits else 0
+
+
+def _planner_table(summaries: list[dict]) -> list[str]:
+    """Every planner's figures and its paired difference from SSL-NBV (compare.py)."""
+    ref = _reference(summaries)
+    rows = comparison_rows([Path(s["eval_dir"]) for s in summaries],
+                           [s["label"] for s in summaries], ref)
+    return comparison_markdown(rows, rows[ref]["name"]).rstrip("\n").split("\n")
+
+
+def timing_markdown(summaries: list[dict], reference: str) -> list[str]:
+    """Table 1: time per planner decision (mean ± std over every decision of the
+    evaluation) of the learned and voxel planners, and its ratio to ``reference``'s."""
+    timed = [s for s in summaries if s["label"].split(":")[0] in TIMED]
+    ref = next((s["plan_time_s_mean"] for s in timed if s["label"] == reference), 0.0)
+    device = _device()
+    lines = ["| device | planner | time per decision (s), mean ± std | decisions | "
+             f"ratio to {reference} |", "|---|---|---|---|---|"]
+    for s in timed:
+        ratio = f"{s['plan_time_s_mean'] / ref:.3g}" if ref > 0 else "-"
+        lines.append(f"| {device} | {s['label']} | {s['plan_time_s_mean']:.3g} ± "
+                     f"{s['plan_time_s_std']:.2g} | {s['repetitions'] * (s['views'] - 1)} | "
+                     f"{ratio} |")
+    if not any(s["label"].startswith("voxel") for s in timed):
+        lines += ["", "Voxel-NBV was not run at this budget: no Voxel / SSL-NBV ratio."]
+    return lines + ["", "Measured in the evaluation cycles above, one process per core. A "
+                    "decision: sampling P^a and the network's forward pass for all M views "
+                    "(learned); integrating the latest view into the grid and scoring every "
+                    "unvisited view (Voxel-NBV; the paper times the scoring alone)."]
+
+
+def _device() -> str:
+    """Where the evaluation ran the networks and Voxel-NBV's scoring: the CUDA GPU when
+    there is one (both pick it by default), else the CPU."""
+    from sslnbv.evaluation.timing import machine
+
+    info = machine()
+    return f"GPU ({info['gpu']})" if "gpu" in info else f"CPU ({info['cpu']})"
+
+
+def _training_table(training: dict) -> list[str]:
+    lines = ["## Training", "", "| fold | method | iterations | annotations | wall time (s) |",
+             "|---|---|---|---|---|"]
+    for fold, runs in training.items():
         for r in runs.values():
             lines.append(f"| {fold} | {r['method']} ({Path(r['checkpoint']).parent.name}) | "
                          f"{r['iterations']} | {r['annotations']} | {r['wall_time_s']} |")
-    lines += ["", f"Test plants per fold: {json.dumps(sections['summaries'][0]['test_plants'])}; "
-              f"{sections['summaries'][0]['repetitions']} cycles per planner on the same "
-              "poses and start views (paired seeds)."]
-    path = Path(out_dir) / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    (Path(out_dir) / "experiment.json").write_text(json.dumps(sections, indent=1, default=str))
-    return path
+    return lines
