@@ -51,3 +51,28 @@ def test_efficiency_table_marks_the_first_ratio_without_a_difference():
     assert any("stops at A_ssl = 210" in line for line in lines)
     result["points"].append(_point(1.0, 0.5))
     assert not any("stops" in line for line in efficiency_markdown(result))
+
+
+def test_retime_runs_the_learned_planner_again_on_the_cpu(tmp_path, toy_objs):
+    from dataclasses import replace
+
+    from sslnbv.evaluation.crossval import evaluate_planner
+    from sslnbv.evaluation.experiment import retime
+    from sslnbv.geometry.camera import CameraIntrinsics
+    from sslnbv.learning.train import train_method
+    from sslnbv.world.scenarios import get_scenario
+
+    world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
+                    plants=tuple(toy_objs), folds=((toy_objs[0],),))
+    ckpt = train_method("sslnbv", world, tmp_path / "run", preset="tiny")["checkpoint"]
+    first = [{**evaluate_planner(world, p, tmp_path / p, checkpoint=c, reps=2, workers=1),
+              "label": p} for p, c in (("random", None), ("sslnbv", ckpt))]
+    again = retime(world, first, tmp_path / "timing", "cpu", reps=1)
+    assert [(s["label"], s["device"], s["repetitions"]) for s in again] == [
+        ("sslnbv", "cpu", 1)]
+    assert (tmp_path / "timing" / "sslnbv-cpu" / "runs.csv").is_file()
+    with pytest.raises((RuntimeError, ValueError), match="nodevice"):  # reaches the planner
+        retime(world, first, tmp_path / "timing", "nodevice", reps=1)
+    rows = [line for line in timing_markdown(first + again, "sslnbv")
+            if line.startswith("| CPU")]
+    assert len(rows) == 2 and all(line.endswith("| 1 |") for line in rows)

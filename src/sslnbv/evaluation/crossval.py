@@ -63,6 +63,9 @@ class EvalConfig:
     """A robot driver instead of the simulator."""
     allow_seen_plants: bool = False
     """Evaluate a checkpoint on plants it was trained on (see above)."""
+    device: str | None = None
+    """Torch device of a planner that takes one (the learned ones, Voxel-NBV's); default
+    the planner's own choice (a CUDA GPU where there is one)."""
 
 
 def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
@@ -102,6 +105,8 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
     with progress_bar(f"{planner} on {scenario.name}", len(episodes)) as bar:
         for fold in sets:
             kwargs = {"checkpoint": _fold_checkpoint(config, fold)} if config.checkpoint else {}
+            if config.device is not None:
+                kwargs["device"] = config.device
             group = [e for e in episodes if e.fold == fold]
             records += run_episodes(factory, planner, group, kwargs, config.workers,
                                     progress or bar)

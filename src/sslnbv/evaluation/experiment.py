@@ -37,6 +37,8 @@ BASELINES = ("random", "predefined", "voxel", "voxel-grid", "ig-oracle", "oracle
 baseline), ``voxel`` ours (gain near the surface)."""
 TIMED = ("sslnbv", "pcnbv", "voxel", "voxel-grid")
 """Planners of Table 1 (IG-prediction time), where an experiment ran them."""
+TIMING_REPS = 5
+"""Cycles per planner timed again on the CPU where the evaluation ran on a GPU."""
 
 
 @dataclass(frozen=True)
@@ -144,8 +146,19 @@ def _s1(scenario, b, out, seed, workers, init) -> dict:
     tmpl = {m: out / "fold{fold}" / m / "checkpoint.pt" for m in b.methods}
     summaries = _evaluate_all(scenario, b, out, seed, workers, tmpl)
     learning_curve(out, _folds(scenario, b)[0], out / "learning_curve.png")
-    return {"summaries": summaries, "training": trained,
+    return {"summaries": summaries, "training": trained, "cpu_timing": _cpu_timing(
+        scenario, summaries, out, b, seed),
             **_efficiency(scenario, b, out, seed, workers, trained, "sslnbv", "Fig. 8")}
+
+
+def _cpu_timing(scenario: Scenario, summaries: list[dict], out: Path, b: Budget,
+                seed: int) -> list[dict]:
+    """Table 1 on the CPU too where the evaluation ran on a GPU (else it already is)."""
+    import torch
+
+    if not torch.cuda.is_available():
+        return []
+    return retime(scenario, summaries, out / "timing", "cpu", min(b.reps, TIMING_REPS), seed)
 
 
 def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int, workers: int | None,
@@ -247,7 +260,8 @@ def write_report(out_dir: Path, scenario: Scenario, budget: str, sections: dict)
     lines = [f"# Experiment {scenario.name.upper()} (budget `{budget}`)", "",
              "![reconstruction ratio](recon_ratio.png)", "", "## Planners", "",
              *_planner_table(summaries), "", "## IG-prediction time (Table 1)", "",
-             *timing_markdown(summaries, summaries[_reference(summaries)]["label"])]
+             *timing_markdown(summaries + sections.get("cpu_timing", []),
+                              summaries[_reference(summaries)]["label"])]
     if "efficiency" in sections:
         lines += ["", f"## Annotation efficiency ({sections['efficiency_figure']})", "",
                   "![annotation efficiency](annotation_efficiency.png)", "",
@@ -283,32 +297,54 @@ def _planner_table(summaries: list[dict]) -> list[str]:
 
 def timing_markdown(summaries: list[dict], reference: str) -> list[str]:
     """Table 1: time per planner decision (mean ± std over every decision of the
-    evaluation) of the learned and voxel planners, and its ratio to ``reference``'s."""
+    evaluation) of the learned and voxel planners on each device they were timed on
+    (a summary's ``device``, default the evaluation's), and its ratio to ``reference``'s
+    on the same device."""
     timed = [s for s in summaries if s["label"].split(":")[0] in TIMED]
-    ref = next((s["plan_time_s_mean"] for s in timed if s["label"] == reference), 0.0)
-    device = _device()
     lines = ["| device | planner | time per decision (s), mean ± std | decisions | "
              f"ratio to {reference} |", "|---|---|---|---|---|"]
     for s in timed:
+        device = s.get("device")
+        ref = next((r["plan_time_s_mean"] for r in timed
+                    if r["label"] == reference and r.get("device") == device), 0.0)
         ratio = f"{s['plan_time_s_mean'] / ref:.3g}" if ref > 0 else "-"
-        lines.append(f"| {device} | {s['label']} | {s['plan_time_s_mean']:.3g} ± "
+        lines.append(f"| {_device(device)} | {s['label']} | {s['plan_time_s_mean']:.3g} ± "
                      f"{s['plan_time_s_std']:.2g} | {s['repetitions'] * (s['views'] - 1)} | "
                      f"{ratio} |")
     if not any(s["label"].startswith("voxel") for s in timed):
         lines += ["", "Voxel-NBV was not run at this budget: no Voxel / SSL-NBV ratio."]
-    return lines + ["", "Measured in the evaluation cycles above, one process per core. A "
-                    "decision: sampling P^a and the network's forward pass for all M views "
-                    "(learned); integrating the latest view into the grid and scoring every "
-                    "unvisited view (Voxel-NBV; the paper times the scoring alone)."]
+    return lines + ["", "Measured in the evaluation's cycles. A decision: sampling P^a and "
+                    "the network's forward pass for all M views (learned); integrating the "
+                    "latest view into the grid and scoring every unvisited view (Voxel-NBV; "
+                    "the paper times the scoring alone)."]
 
 
-def _device() -> str:
-    """Where the evaluation ran the networks and Voxel-NBV's scoring: the CUDA GPU when
-    there is one (both pick it by default), else the CPU."""
+def retime(scenario: Scenario, summaries: list[dict], out: Path, device: str,
+           reps: int = TIMING_REPS, seed: int = 0) -> list[dict]:
+    """Table 1's planners of ``summaries`` again on ``reps`` cycles of their first fold,
+    each planner on ``device``: the CPU rows where the evaluation ran on a GPU."""
+    again = []
+    for s in summaries:
+        planner = s["label"].split(":")[0]
+        if planner not in TIMED:
+            continue
+        r = evaluate_planner(scenario, planner, out / f"{s['label'].replace(':', '-')}-{device}",
+                             checkpoint=s["checkpoint"], folds=s["folds"][:1], reps=reps,
+                             dataset=s["dataset"] and Path(s["dataset"]), seed=seed,
+                             workers=1, device=device)
+        again.append({**r, "label": s["label"], "device": device})
+    return again
+
+
+def _device(device: str | None = None) -> str:
+    """A Table 1 device: ``cpu``, or by default where the evaluation ran the networks and
+    Voxel-NBV's scoring, the CUDA GPU when there is one (both pick it), else the CPU."""
     from sslnbv.evaluation.timing import machine
 
     info = machine()
-    return f"GPU ({info['gpu']})" if "gpu" in info else f"CPU ({info['cpu']})"
+    if device is None and "gpu" in info:
+        return f"GPU ({info['gpu']})"
+    return f"CPU ({info['cpu']})"
 
 
 def _training_table(training: dict) -> list[str]:
