@@ -1,10 +1,15 @@
 """Whole experiments of the paper (section 2.2): train, evaluate every planner, report.
 
-* ``s1``: per fold, SSL-NBV online and PC-NBV offline on the training tomatoes, then
-  every planner on the test plants (Q1, Fig. 7, Fig. 8, Table 1).
+* ``s1``: per fold, PC-NBV offline and SSL-NBV online on the training tomatoes, then
+  every planner on the test plants (Q1, Fig. 7, Table 1), and SSL-NBV's networks at
+  fixed ratios of PC-NBV's annotations against it (Fig. 8).
 * ``s2``: the S1 networks on pepper, before and after fine-tuning (Q2, Q3, Fig. 9).
-* ``rw``: noisy captures collected as a dataset, the S1 networks fine-tuned on it and
-  every planner replayed on it (Q4).
+* ``rw``: simulated noisy captures collected as a dataset, the S1 networks fine-tuned on
+  it and every planner replayed on it (Q4, Fig. 10, Fig. 11).
+
+Every report pairs each planner with SSL-NBV on the same cycles (AUC and R(final):
+difference, 95 % CI, two-sided paired t-test), and runs Voxel-NBV both as the authors did
+(``voxel-grid``) and as ours (``voxel``).
 
 Budgets are named overrides: ``tiny`` (tests, minutes), ``fast`` (a CPU afternoon),
 ``paper`` (the paper's iterations, folds and repetitions).
@@ -146,8 +151,8 @@ def _s1(scenario, b, out, seed, workers, init) -> dict:
     tmpl = {m: out / "fold{fold}" / m / "checkpoint.pt" for m in b.methods}
     summaries = _evaluate_all(scenario, b, out, seed, workers, tmpl)
     learning_curve(out, _folds(scenario, b)[0], out / "learning_curve.png")
-    return {"summaries": summaries, "training": trained, "cpu_timing": _cpu_timing(
-        scenario, summaries, out, b, seed),
+    return {"summaries": summaries, "training": trained,
+            "cpu_timing": _cpu_timing(scenario, summaries, out, b, seed),
             **_efficiency(scenario, b, out, seed, workers, trained, "sslnbv", "Fig. 8")}
 
 
