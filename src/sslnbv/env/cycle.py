@@ -88,6 +88,8 @@ class ReconstructionCycle:
         gt = source.ground_truth()
         self.ground_truth = None if gt is None or len(gt) == 0 else gt
         self._gt_tree = None if self.ground_truth is None else cKDTree(self.ground_truth)
+        self.faults = 0
+        """Capture faults so far (see :meth:`capture`)."""
         self._clear()
 
     # -- what planners may read ---------------------------------------------------------
@@ -134,6 +136,7 @@ class ReconstructionCycle:
             len(self.ground_truth), dtype=bool)
         self._novel: dict[int, np.ndarray] = {}
         self._gt_pairs: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._clouds: dict[int, np.ndarray] = {}
 
     def step(self, view: int) -> CycleState:
         """Move to ``view``: capture P^c (step 3), measure its IG by Eq. 2 (step 4), fuse it
@@ -181,12 +184,37 @@ class ReconstructionCycle:
                 mask[still] = ~intersection_mask(self.capture(view)[still], tree, self.delta_m)
 
     def capture(self, view: int) -> np.ndarray:
-        """P^c at ``view`` without fusing it; a failing capture counts as an empty view."""
+        """P^c at ``view`` without fusing it, captured once per cycle. A capture that
+        raises, returns nothing (None) or returns NaN / inf points is a fault: logged,
+        counted in :attr:`faults`, and the cycle goes on without its bad points (a failed
+        capture is an empty view)."""
+        if view not in self._clouds:
+            self._clouds[view] = self._checked_capture(view)
+        return self._clouds[view]
+
+    def _checked_capture(self, view: int) -> np.ndarray:
         try:
-            return self.source.capture(view)
+            raw = self.source.capture(view)
+            cloud = np.asarray([] if raw is None else raw, dtype=np.float64)
+            if cloud.size == 0:
+                cloud = np.zeros((0, 3))
+            elif cloud.ndim != 2 or cloud.shape[1] != 3:
+                raise ValueError(f"an (n, 3) cloud was expected, got shape {cloud.shape}")
         except (OSError, ValueError, RuntimeError) as err:
-            log.warning("view %d could not be captured (%s); treated as empty", view, err)
-            return np.zeros((0, 3))
+            return self._fault(view, f"{type(err).__name__}: {err}", np.zeros((0, 3)))
+        if raw is None:
+            return self._fault(view, "the source returned nothing", cloud)
+        finite = np.isfinite(cloud).all(axis=1)
+        if not finite.all():
+            return self._fault(view, f"{np.count_nonzero(~finite)} of {len(cloud)} points "
+                               f"are NaN or inf", cloud[finite])
+        return cloud
+
+    def _fault(self, view: int, why: str, cloud: np.ndarray) -> np.ndarray:
+        self.faults += 1
+        log.warning("capture fault at view %d (%s); the cycle goes on with %d points", view,
+                    why, len(cloud))
+        return cloud
 
     # -- labels for the oracles and for PC-NBV's strong supervision ---------------------
     def novelty(self, view: int) -> ViewNovelty:

@@ -109,12 +109,13 @@ class CycleFactory:
         size = "" if self.dataset else \
             f"it measures {_dims(np.ptp(self.mesh(plant).vertices, axis=0))} m, "
         return (f"plant {plant!r} yields no points in any of the {n_views} views of {where}: "
-                f"{size}the workspace {_dims(hi - lo)} m from {_dims(lo)} to {_dims(hi)}; "
+                f"{size}the workspace {_dims(hi - lo)} m, from ({_dims(lo, ', ')}) to "
+                f"({_dims(hi, ', ')}); "
                 f"check --units (m or mm), the plant's placement and the camera")
 
 
-def _dims(v: np.ndarray) -> str:
-    return " x ".join(f"{x:.3g}" for x in v)
+def _dims(v: np.ndarray, sep: str = " x ") -> str:
+    return sep.join(f"{x:.3g}" for x in v)
 
 
 def dataset_placements(root: Path, plant: str) -> list[str]:

@@ -125,7 +125,10 @@ def write_ply(path: str | Path, points: np.ndarray) -> None:
         "end_header\n"
     )
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(header.encode("ascii"))
-        f.write(p.tobytes())
-    tmp.replace(path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(header.encode("ascii"))
+            f.write(p.tobytes())
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -18,15 +18,20 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import tempfile
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sslnbv.files import cache_root
 from sslnbv.world.mesh import ORGANS, PlantMesh, toy_plant, triangle_areas
+
+log = logging.getLogger(__name__)
 
 CODE_VERSION = 2
 """Bump when the mesh a spec produces changes (Helios extraction, masking, parameters)."""
@@ -171,9 +176,7 @@ def _unknown_id(pid: str) -> ValueError:
 
 def plant_cache_dir() -> Path:
     """``$SSLNBV_CACHE/plants``, or ``~/.cache/sslnbv/plants`` when the variable is unset."""
-    root = os.environ.get("SSLNBV_CACHE")
-    base = Path(root) if root else Path.home() / ".cache" / "sslnbv"
-    return base / "plants"
+    return cache_root() / "plants"
 
 
 def _save_npz(path: Path, mesh: PlantMesh) -> None:
@@ -193,13 +196,15 @@ def _save_npz(path: Path, mesh: PlantMesh) -> None:
 
 
 def _load_npz(path: Path, spec: PlantSpec) -> PlantMesh | None:
-    """The cached mesh, or None when the file is missing or unreadable."""
+    """The cached mesh, or None (with a warning) when the file is unreadable."""
     try:
         with np.load(path) as z:
             meta = json.loads(str(z["meta"]))
             return PlantMesh(spec.id, z["vertices"], z["triangles"], z["organ"],
                              spec.species, spec.plant_class, meta)
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+        log.warning("plant cache entry %s is corrupt (%s: %s); rebuilding it", path,
+                    type(err).__name__, err)
         return None
 
 
