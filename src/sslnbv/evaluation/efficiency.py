@@ -41,14 +41,19 @@ def snapshots(run_dir: Path) -> list[Path]:
 
 
 def annotation_efficiency(scenario: Any, run_dir: Path, pcnbv_eval: Path, out_dir: Path,
-                          fold: int, a_off: int, **options: Any) -> dict:
+                          fold: int, a_off: int, final_eval: Path | None = None,
+                          **options: Any) -> dict:
     """Evaluate every network of SSL-NBV run ``run_dir`` on ``fold`` (``options``: reps,
     seed, workers, dataset of :class:`~sslnbv.evaluation.crossval.EvalConfig`, the ones
-    PC-NBV's evaluation ``pcnbv_eval`` used) and test each against PC-NBV there."""
+    PC-NBV's evaluation ``pcnbv_eval`` used) and test each against PC-NBV there.
+    ``final_eval``: an evaluation of the final network already run with those options."""
     ckpts = snapshots(run_dir)
     dirs = [Path(out_dir) / c.stem for c in ckpts]
-    for ckpt, d in zip(ckpts, dirs, strict=True):
+    n_new = len(ckpts) - (final_eval is not None)
+    for ckpt, d in zip(ckpts[:n_new], dirs[:n_new], strict=True):
         evaluate_planner(scenario, "sslnbv", d, checkpoint=ckpt, folds=[fold], **options)
+    if final_eval is not None:
+        dirs[-1] = Path(final_eval)
     rows = comparison_rows([Path(pcnbv_eval), *dirs], against=0, folds=[fold])
     points = [_point(load_checkpoint(c)["annotations"], a_off, row)
               for c, row in zip(ckpts, rows[1:], strict=True)]

@@ -175,7 +175,8 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int, workers: in
         return {}
     result = annotation_efficiency(scenario, out / f"fold{k}" / run_name, out / "eval" / "pcnbv",
                                    out / "efficiency", k, trained[k]["pcnbv"]["annotations"],
-                                   reps=b.reps, seed=seed, workers=workers, dataset=dataset)
+                                   final_eval=out / "eval" / "sslnbv", reps=b.reps, seed=seed,
+                                   workers=workers, dataset=dataset)
     plot_efficiency(result, out / "annotation_efficiency.png",
                     f"{figure}: annotation efficiency, {scenario.name.upper()} fold {k}")
     return {"efficiency": result, "efficiency_figure": figure}
