@@ -131,8 +131,11 @@ def test_out_naming_a_file_is_one_line(tmp_path):
     a_file.write_text("x")
     code, out = invoke(*TRAIN, "--out", a_file)
     assert_one_line_error(code, out, str(a_file), "is a file")
-    code, out = invoke("collect", "--plants", "toy", "--poses", "1", "--out", a_file)
-    assert_one_line_error(code, out, str(a_file), "is a file")
+    for args in (("collect", "--plants", "toy", "--poses", "1"),
+                 ("evaluate", "--planner", "random", "--plants", "toy", "--reps", "1"),
+                 ("experiment", "s1", "--budget", "tiny")):
+        code, out = invoke(*args, "--out", a_file)
+        assert_one_line_error(code, out, str(a_file), "is a file")
 
 
 @pytest.mark.parametrize("number, words", [(errno.EROFS, "read-only"),

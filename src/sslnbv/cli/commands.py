@@ -32,11 +32,15 @@ def _csv(text: str | None) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()] if text else []
 
 
-def _validate(units: str | None = None, **counts: tuple[int | None, int]) -> None:
-    """Fail before any work on a bad ``--units`` or a count under its minimum, given as
-    ``option=(value, minimum)`` (a value of None was not given)."""
+def _validate(units: str | None = None, out_dir: Path | None = None,
+              **counts: tuple[int | None, int]) -> None:
+    """Fail before any work on a bad ``--units``, an ``--out`` folder that is a file, or a
+    count under its minimum, given as ``option=(value, minimum)`` (None: not given)."""
     from sslnbv.world.meshfile import UNIT_SCALE_M
 
+    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
+        raise NotADirectoryError(f"--out {out_dir} is a file; name a folder (it is created "
+                                 f"when missing)")
     if units is not None and units not in UNIT_SCALE_M:
         raise ValueError(f"--units must be one of {', '.join(UNIT_SCALE_M)}, got {units!r}")
     for option, (value, low) in counts.items():
@@ -198,7 +202,7 @@ def evaluate(
     """Reconstruction cycles with one planner over the K-fold test sets."""
     from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
 
-    _validate(units, reps=(reps, 1), workers=(workers, 0), seed=(seed, 0))
+    _validate(units, out, reps=(reps, 1), workers=(workers, 0), seed=(seed, 0))
     config = EvalConfig(
         checkpoint=checkpoint, folds=[int(f) for f in _csv(folds)] or None, reps=reps,
         plants=tuple(_csv(plants_)) or None, dataset=dataset, seed=seed,
@@ -320,7 +324,7 @@ def experiment(
     """Run a whole experiment of the paper: training, every planner, report.md."""
     from sslnbv.evaluation.experiment import run_experiment
 
-    _validate(workers=(workers, 0), seed=(seed, 0))
+    _validate(out_dir=out, workers=(workers, 0), seed=(seed, 0))
 
     report = run_experiment(name, out, budget, seed, workers or None, init)
     console.print(f"report written to {report}")
@@ -336,7 +340,7 @@ def demo(
     fine-tuning on peppers, pictures of a scan: report.md in a few minutes."""
     from sslnbv.evaluation.demo import run_demo
 
-    _validate(seed=(seed, 0), workers=(workers, 0))
+    _validate(out_dir=out, seed=(seed, 0), workers=(workers, 0))
 
     report = run_demo(out, seed, workers or None)
     console.print(report.read_text())
