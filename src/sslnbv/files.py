@@ -30,6 +30,14 @@ def error_log_path() -> Path:
     return cache_root() / "logs" / "last-error.log"
 
 
+def check_folder(path: Path, option: str = "--out") -> Path:
+    """``path``, unless a file stands there (then one clear error naming ``option``)."""
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(f"{option} {path} is a file; name a folder (it is created "
+                                 f"when missing)")
+    return path
+
+
 @contextmanager
 def held_directory(path: str | Path, option: str = "--out") -> Iterator[Path]:
     """Hold ``path`` (created when missing) for this process while the block runs.
@@ -38,10 +46,7 @@ def held_directory(path: str | Path, option: str = "--out") -> Iterator[Path]:
     :class:`DirectoryInUse` naming the owner's pid. The lock ends with the process, so a
     killed owner leaves no stale lock; the temporaries it left are removed here.
     """
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise NotADirectoryError(f"{option} {path} is a file; name a folder (it is created "
-                                 f"when missing)")
+    path = check_folder(Path(path), option)
     path.mkdir(parents=True, exist_ok=True)
     with open(path / LOCK_NAME, "a+") as fh:
         try:

@@ -36,11 +36,11 @@ def _validate(units: str | None = None, out_dir: Path | None = None,
               **counts: tuple[int | None, int]) -> None:
     """Fail before any work on a bad ``--units``, an ``--out`` folder that is a file, or a
     count under its minimum, given as ``option=(value, minimum)`` (None: not given)."""
+    from sslnbv.files import check_folder
     from sslnbv.world.meshfile import UNIT_SCALE_M
 
-    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
-        raise NotADirectoryError(f"--out {out_dir} is a file; name a folder (it is created "
-                                 f"when missing)")
+    if out_dir is not None:
+        check_folder(out_dir)
     if units is not None and units not in UNIT_SCALE_M:
         raise ValueError(f"--units must be one of {', '.join(UNIT_SCALE_M)}, got {units!r}")
     for option, (value, low) in counts.items():
