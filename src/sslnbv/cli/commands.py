@@ -221,6 +221,29 @@ def evaluate(
 
 
 @command
+def models(
+    json_out: bool = typer.Option(False, "--json", help="Print the model cards as JSON."),
+) -> None:
+    """The trained networks shipped with the package; pass a name as --checkpoint."""
+    from sslnbv.learning.pretrained import model_card, pretrained_names
+
+    cards = [model_card(n) for n in pretrained_names()]
+    if json_out:
+        emit_json({"models": cards})
+        return
+    from rich.table import Table
+
+    table = Table(title="Shipped networks (--checkpoint NAME)")
+    for col in ("name", "label", "iterations", "training plants", "test plants", "test AUC"):
+        table.add_column(col)
+    for c in cards:
+        table.add_row(c["name"], c["label"], str(c["iterations"]),
+                      ",".join(c["training_plants"]), ",".join(c["test_plants"]),
+                      f"{c['test_result']['auc']:.3f}")
+    console.print(table)
+
+
+@command
 def plot(
     dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate`."),
     out: Path = typer.Option(Path("recon_ratio.png"), help="PNG to write."),
