@@ -80,6 +80,9 @@ class SSLConfig:
     label of :data:`sslnbv.geometry.metrics.LABELS` (``count``, ``log_count``, ...)."""
     iterations: int = 50_000
     """T: training iterations (robot motions), section 2.2.3 / 4.3.3."""
+    augment_symmetry: bool = False
+    """Ours, not the paper's: turn each replayed sample with the world about the axis of a
+    full-cylinder candidate set (:mod:`sslnbv.learning.augment`); labels stay exact."""
     views_per_cycle: int = 10
     """n: views per reconstruction cycle, start view included (section 2.2)."""
     buffer_size: int = 1000

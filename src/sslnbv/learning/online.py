@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from sslnbv.env import CycleState, ReconstructionCycle
+from sslnbv.learning.augment import CandidateSymmetry, candidate_symmetry, rotate_batch
 from sslnbv.learning.buffer import ReplayBatch, ReplayBuffer
 from sslnbv.learning.checkpoint import (
     CHECKPOINT_NAME,
@@ -111,6 +112,7 @@ def train_sslnbv(
     n_views = min(cfg.views_per_cycle, net.n_candidates)
     if n_views < 2:
         raise ValueError(f"a cycle needs at least 2 views (start + 1 planned), got {n_views}")
+    symmetry = replay_symmetry(cfg, run.cycle)
     clock = time.perf_counter() - run.wall_time_s
     counted = run.cycle.faults if resume else 0  # capture faults already in a row
     while run.iteration < cfg.iterations:
@@ -144,6 +146,8 @@ def train_sslnbv(
         loss = None
         if len(buffer) > cfg.batch_size:
             batch = buffer.sample(cfg.batch_size, rngs["replay"], device)
+            if symmetry is not None:  # each sample turned with the world (ours, optional)
+                batch = rotate_batch(batch, symmetry, rngs["replay"])
             loss = optimisation_step(net, run.optimizer, run.scheduler, batch, weak=True)
 
         run.iteration += 1
@@ -176,6 +180,17 @@ def train_sslnbv(
 def snapshot_name(iteration: int) -> str:
     """File name of the copy of the checkpoint kept at ``iteration`` (``cfg.snapshot_at``)."""
     return f"checkpoint-{iteration}.pt"
+
+
+def replay_symmetry(cfg: SSLConfig, cycle: ReconstructionCycle) -> CandidateSymmetry | None:
+    """The candidate set's rotational symmetry where ``cfg.augment_symmetry`` asks for it."""
+    if not cfg.augment_symmetry:
+        return None
+    symmetry = candidate_symmetry(cycle.candidates)
+    if symmetry is None:
+        raise ValueError("augment_symmetry needs candidates on a full cylinder (S1, S2); "
+                         "this candidate set has no rotational symmetry")
+    return symmetry
 
 
 def optimisation_step(net: PCNBVNet, optimizer: torch.optim.Optimizer,

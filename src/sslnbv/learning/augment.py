@@ -1,0 +1,90 @@
+"""Rotational symmetry of a candidate set, for replay-batch augmentation (ours, not the
+paper's).
+
+S1 and S2 place their candidates on a full cylinder: 11 angles x 3 heights, every angle
+looking at the axis. Turning the whole world about that axis by one angle step (the plant
+and every camera with it) maps the candidate set onto itself, so a stored sample
+{P^a_t, V_t, G_t} turned by k steps, its points rotated and its view indices permuted, is
+a sample the robot could have measured itself, label included: the new points a camera
+sees do not change when camera and plant turn together. One robot motion then teaches the
+network at up to 11 candidate outputs instead of one. RW's semi-cylinder has no such
+symmetry, and :func:`candidate_symmetry` says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from sslnbv.geometry.pose import Pose
+from sslnbv.learning.buffer import ReplayBatch
+
+
+@dataclass(frozen=True)
+class CandidateSymmetry:
+    """The rotations about a vertical axis that map a candidate set onto itself.
+
+    Attributes
+    ----------
+    axis_xy_m : (2,) float
+        The axis.
+    angles_rad : (K,) float
+        Rotation k turns the world by ``angles_rad[k]`` (k = 0 is the identity).
+    source : (K, M) int
+        ``source[k, j]``: the candidate that rotation k moves onto candidate j.
+    """
+
+    axis_xy_m: np.ndarray
+    angles_rad: np.ndarray
+    source: np.ndarray
+
+
+def _rotation_z(angle_rad: float) -> np.ndarray:
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def candidate_symmetry(candidates: tuple[Pose, ...],
+                       tol_m: float = 1e-3) -> CandidateSymmetry | None:
+    """The rotational symmetry of ``candidates`` about the vertical axis through their
+    mean, or None where turning by 2 pi / (number of distinct angles) does not map every
+    camera (position and orientation) onto another."""
+    pos = np.array([p.position_m for p in candidates])
+    axis = pos[:, :2].mean(axis=0)
+    rel = pos[:, :2] - axis
+    if np.linalg.norm(rel, axis=1).min() < tol_m:
+        return None
+    n = len(np.unique(np.round(np.arctan2(rel[:, 1], rel[:, 0]), 3)))
+    angles = 2 * np.pi * np.arange(n) / n
+    rot = np.array([p.rotation for p in candidates])
+    source = []
+    for angle in angles:
+        r = _rotation_z(angle)
+        moved = (pos - [*axis, 0.0]) @ r.T + [*axis, 0.0]
+        dist = np.linalg.norm(moved[:, None, :] - pos[None, :, :], axis=-1)
+        target = dist.argmin(axis=1)  # candidate i moves onto candidate target[i]
+        turned = np.einsum("ab,ibc->iac", r, rot)
+        if (dist.min(axis=1).max() > tol_m or len(set(target)) != len(candidates)
+                or not np.allclose(turned, rot[target], atol=1e-3)):
+            return None
+        src = np.empty(len(candidates), dtype=np.int64)
+        src[target] = np.arange(len(candidates))
+        source.append(src)
+    return CandidateSymmetry(axis, angles, np.array(source))
+
+
+def rotate_batch(batch: ReplayBatch, sym: CandidateSymmetry,
+                 rng: np.random.Generator) -> ReplayBatch:
+    """Each sample of ``batch`` turned by a random rotation of ``sym`` (k = 0 included)."""
+    k = rng.integers(len(sym.angles_rad), size=len(batch.points))
+    dev, dtype = batch.points.device, batch.points.dtype
+    r = torch.as_tensor(np.stack([_rotation_z(a) for a in sym.angles_rad[k]]), dtype=dtype,
+                        device=dev)
+    axis = torch.as_tensor([*sym.axis_xy_m, 0.0], dtype=dtype, device=dev)
+    points = (batch.points - axis) @ r.transpose(1, 2) + axis
+    src = torch.as_tensor(sym.source[k], device=dev)
+    view_state, target, mask = (torch.gather(x, 1, src)
+                                for x in (batch.view_state, batch.target, batch.mask))
+    return ReplayBatch(points, view_state, target, mask)
