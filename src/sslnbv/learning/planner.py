@@ -43,13 +43,14 @@ class LearnedPlanner(Planner):
         self.device = device or pick_device()
         ckpt = load_checkpoint(checkpoint, map_location=self.device)
         self.method = str(ckpt["method"])
+        self.label = str(ckpt["train_config"].get("label", "share"))
+        """The IG label the network predicts (a checkpoint's own, see geometry.metrics)."""
+        self.gain_label = f"predicted IG ({self.label})"
         self.net = network_from_checkpoint(ckpt, self.device).eval()
         self.predict_times_s: list[float] = []
         """Wall time of every IG prediction (all M views at once), section 2.3.1."""
         self.last_gains: np.ndarray | None = None
         """The latest prediction: what the latest ``select`` chose from."""
-
-    gain_label = "predicted IG (Eq. 2)"
 
     def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
         if cycle.n_candidates != self.net.n_candidates:
