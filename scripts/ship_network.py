@@ -2,9 +2,10 @@
 
     python scripts/ship_network.py NAME RUN/checkpoint.pt EVAL_DIR [BASELINE_EVAL_DIR ...]
 
-EVAL_DIR is ``sslnbv evaluate`` of that checkpoint on its fold's test plants; the card's
-``test_result`` holds its figures and its paired difference from each baseline evaluated
-on the same cycles (``sslnbv compare``). docs/results/labels.md gives the commands that
+EVAL_DIR is ``sslnbv evaluate`` of that checkpoint on its fold's test plants (NAME says
+the fold: ``s1-fold2``); the card's ``test_result`` holds its figures on that fold's
+cycles and its paired difference from each baseline evaluated on the same cycles
+(``sslnbv compare --folds K``). docs/results/labels.md gives the commands that
 made the shipped networks.
 """
 
@@ -24,9 +25,9 @@ COMMIT_OF_RUNS = "76a9c90"
 
 def main(name: str, checkpoint: str, eval_dir: str, *baselines: str) -> None:
     dirs = [Path(eval_dir), *map(Path, baselines)]
-    rows = comparison_rows(dirs)
-    ours = rows[0]["summary"]
     fold = int(name.split("fold")[1].split("-")[0])
+    rows = comparison_rows(dirs, folds=[fold])  # the fold's own test cycles
+    ours = rows[0]["summary"]
     result = {"cycles": ours["repetitions"], "views_to_0.8": ours["views_to_0.8"],
               "views_to_0.9": ours["views_to_0.9"], "auc": ours["auc"],
               "recon_ratio_mean": ours["recon_ratio_mean"],
