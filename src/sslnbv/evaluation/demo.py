@@ -40,10 +40,10 @@ class DemoConfig:
     """Classic planners to beat."""
     finetune_iterations: int = 150
     """Online SSL-NBV iterations on S2 (robot motions, one weak label each)."""
-    finetune_eval_every: int = 25
+    finetune_eval_every: int = 50
     """Iterations between two points of the fine-tuning learning curve."""
     finetune_eval_cycles: int = 6
-    """Validation cycles per point of the learning curve."""
+    """Cycles of S2's test pepper per point of the learning curve (the same for each)."""
 
 
 def run_demo(out_dir: Path, seed: int = 0, workers: int | None = None,
@@ -80,42 +80,45 @@ def compare_planners(cfg: DemoConfig, out_dir: Path, seed: int, workers: int | N
 
 
 def finetune_s2(cfg: DemoConfig, out_dir: Path, seed: int) -> list[tuple[int, float]]:
-    """Fine-tune the shipped network online on S2's training peppers; the learning curve
-    as (iteration, validation R after n views), iteration 0 being the S1 network."""
-    import csv
-
+    """Fine-tune the shipped network online on S2's training peppers, keeping a copy every
+    ``finetune_eval_every`` iterations; the learning curve is each copy's AUC on the same
+    fixed cycles of S2's test pepper, never trained on (iteration 0: the S1 network)."""
     import torch
 
-    from sslnbv.learning.checkpoint import load_checkpoint, network_from_checkpoint
     from sslnbv.learning.config import ssl_config
-    from sslnbv.learning.online import evaluate_cycles, make_rngs, train_sslnbv
+    from sslnbv.learning.online import snapshot_name, train_sslnbv
     from sslnbv.learning.train import provenance
 
     s2 = get_scenario("s2")
     label = checkpoint_label(cfg.network)
-    factory = CycleFactory(s2, s2.training_plants(1), label=label)
+    every = cfg.finetune_eval_every
     ssl = ssl_config("fast", "S2", iterations=cfg.finetune_iterations, label=label,
-                     views_per_cycle=s2.n_views, eval_every=cfg.finetune_eval_every,
-                     eval_cycles=cfg.finetune_eval_cycles,
-                     checkpoint_every=cfg.finetune_iterations)
-    device = torch.device("cpu")
-    net = network_from_checkpoint(load_checkpoint(cfg.network), device)
-    start = evaluate_cycles(net, factory, ssl.eval_cycles, ssl.views_per_cycle,
-                            make_rngs(seed)[2], device)  # the run's own validation cycles
+                     views_per_cycle=s2.n_views, eval_every=0,
+                     checkpoint_every=cfg.finetune_iterations,
+                     snapshot_at=tuple(range(every, cfg.finetune_iterations + 1, every)))
     run = out_dir / "finetune-s2"
     with progress_bar("demo: online fine-tuning on S2 peppers", ssl.iterations) as tick:
-        train_sslnbv(ssl, factory, run, seed, init_checkpoint=cfg.network,
-                     progress=lambda row: tick(), device=device,
+        train_sslnbv(ssl, CycleFactory(s2, s2.training_plants(1), label=label), run, seed,
+                     init_checkpoint=cfg.network, progress=lambda row: tick(),
+                     device=torch.device("cpu"),
                      provenance=provenance(s2, 1, s2.training_plants(1), Path(cfg.network)))
-    with open(run / "metrics.csv", newline="") as fh:
-        rows = [r for r in csv.DictReader(fh) if r["eval_recon"]]
-    curve = [(0, start)] + [(int(r["iteration"]), float(r["eval_recon"])) for r in rows]
-    plot_learning_curve(curve, out_dir / "finetune_s2.png")
+    test = s2.test_plants(1)
+    episodes = plan_episodes(s2, {1: test}, cfg.finetune_eval_cycles, seed)
+    factory = CycleFactory(s2, test, label=label)
+    points = [(0, cfg.network)] + [(i, str(run / snapshot_name(i))) for i in ssl.snapshot_at]
+    curve = []
+    with progress_bar("demo: scoring the fine-tuned networks on P1", len(points)) as tick:
+        for iteration, ckpt in points:
+            records = run_episodes(factory, "sslnbv", episodes, {"checkpoint": ckpt}, 1)
+            curve.append((iteration, summary_of(records, "s2", "sslnbv")["auc"]))
+            tick()
+    plot_learning_curve(curve, out_dir / "finetune_s2.png", test)
     return curve
 
 
-def plot_learning_curve(curve: list[tuple[int, float]], path: Path) -> Path:
-    """Validation R against fine-tuning iterations."""
+def plot_learning_curve(curve: list[tuple[int, float]], path: Path,
+                        test: tuple[str, ...]) -> Path:
+    """Test-plant AUC against fine-tuning iterations."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -125,7 +128,7 @@ def plot_learning_curve(curve: list[tuple[int, float]], path: Path) -> Path:
     its, r = zip(*curve, strict=True)
     ax.plot(its, r, marker="o")
     ax.set_xlabel("online iterations on S2 (robot motions)")
-    ax.set_ylabel("validation R after n views")
+    ax.set_ylabel(f"AUC on test pepper {', '.join(test)} (mean R over views)")
     ax.set_title("Fine-tuning the S1 network on peppers (S2), self-supervised")
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -142,7 +145,7 @@ def scan_pictures(cfg: DemoConfig, out_dir: Path, seed: int) -> list[str]:
     plant = s1.test_plants(cfg.fold)[0]
     shown = show_cycle(s1, plant, "sslnbv", out_dir / "scan", seed=seed,
                        checkpoint=cfg.network)
-    return [f"scan/{name}" for name in shown["pngs"]]
+    return [f"scan/{name}" for name in shown["pictures"].values()]
 
 
 def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
@@ -179,9 +182,10 @@ def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
               "![fine-tuning learning curve](finetune_s2.png)", "",
               f"The same network then keeps learning on peppers (scenario S2) from its own "
               f"captures: {cfg.finetune_iterations} robot motions, each labelled by what it "
-              f"added to the cloud (the `{checkpoint_label(cfg.network)}` IG label). "
-              f"Validation R after a scan: "
-              + ", ".join(f"{r:.3f} at {i}" for i, r in curve) + ".", "",
+              f"added to the cloud (the `{checkpoint_label(cfg.network)}` IG label). Its AUC "
+              f"on the same {cfg.finetune_eval_cycles} scans of the test pepper, never "
+              f"trained on: " + ", ".join(f"{r:.3f} after {i}" for i, r in curve)
+              + " iterations.", "",
               "## One scan, step by step", ""]
     lines += [f"![{Path(p).stem}]({p})" for p in pictures]
     lines += ["", "## Going further", "",

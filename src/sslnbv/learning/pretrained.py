@@ -1,7 +1,8 @@
 """Trained networks shipped with the package, each with a model card.
 
 A shipped network is a checkpoint stripped to what planning and fine-tuning need
-(weights, configs, provenance; no optimiser state, replay buffer or generators), stored
+(weights, configs, provenance; no optimiser state, replay buffer or generators; precision
+``auto``, whatever it was trained in, which its card states), stored
 as ``sslnbv/models/<name>.pt`` beside its card ``<name>.json``. Its name stands wherever
 a checkpoint path does::
 
@@ -50,8 +51,10 @@ def export_network(run_checkpoint: str | Path, name: str, card: dict[str, Any],
     prov = {**ckpt.get("provenance", {})}
     prov.setdefault("plants", card.get("training_plants"))
     prov.setdefault("plants_seen", card.get("training_plants"))
+    # planned in bf16 only where the hardware multiplies it natively (``auto``)
+    network = {**ckpt["network_config"], "precision": "auto"}
     stripped = {**ckpt, "optimizer": {}, "scheduler": None, "buffer": {}, "rng": {},
-                "extra": {}, "provenance": prov}
+                "extra": {}, "provenance": prov, "network_config": network}
     path = save_checkpoint(Path(out_dir) / f"{name}.pt", stripped)
     data = path.read_bytes()
     full = {"name": name, "method": ckpt["method"],

@@ -1,0 +1,21 @@
+"""The demo end to end on a small budget: the shipped network, a baseline, the S2
+fine-tuning curve and the pictures, all in report.md."""
+
+from __future__ import annotations
+
+import json
+
+from sslnbv.evaluation.demo import DemoConfig, run_demo
+
+
+def test_demo_writes_its_report(tmp_path):
+    cfg = DemoConfig(cycles=2, baselines=("random",), finetune_iterations=4,
+                     finetune_eval_every=2, finetune_eval_cycles=1)
+    report = run_demo(tmp_path, workers=1, cfg=cfg).read_text()
+    for png in ("recon_ratio.png", "finetune_s2.png"):
+        assert f"]({png})" in report and (tmp_path / png).stat().st_size > 10_000
+    data = json.loads((tmp_path / "demo.json").read_text())
+    assert [i for i, _ in data["finetune_curve"]] == [0, 2, 4]
+    assert set(data["comparison"]["paired"]) == {"random"}
+    assert data["pictures"] and all((tmp_path / p).is_file() for p in data["pictures"])
+    assert "| SSL-NBV (shipped) |" in report and "p (paired t-test)" in report
