@@ -247,12 +247,20 @@ def models(
 def plot(
     dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate`."),
     out: Path = typer.Option(Path("recon_ratio.png"), help="PNG to write."),
+    names: str | None = typer.Option(None, help="A legend name per directory."),
+    folds: str | None = typer.Option(None, help="Only these folds' cycles (paired dirs)."),
+    title: str | None = typer.Option(None, help="Figure title."),
 ) -> None:
     """Plot several planners' reconstruction curves with CI bands in one figure (Fig. 7)."""
-    from sslnbv.evaluation.crossval import load_summaries
+    from sslnbv.evaluation.compare import comparison_rows
     from sslnbv.evaluation.figures import plot_recon_curves
 
-    plot_recon_curves(load_summaries(dirs), out)
+    labels = _csv(names) or None
+    if labels is not None and len(labels) != len(dirs):
+        raise ValueError(f"--names gives {len(labels)} names for {len(dirs)} directories")
+    rows = comparison_rows(dirs, labels, folds=[int(f) for f in _csv(folds)] or None)
+    plot_recon_curves([{**r["summary"], "label": r["name"], "scenario": ""} for r in rows],
+                      out, title)
     console.print(f"figure written to {out}")
 
 
