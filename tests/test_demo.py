@@ -15,7 +15,7 @@ def test_demo_writes_its_report(tmp_path):
     for png in ("recon_ratio.png", "finetune_s2.png"):
         assert f"]({png})" in report and (tmp_path / png).stat().st_size > 10_000
     data = json.loads((tmp_path / "demo.json").read_text())
-    assert [i for i, _ in data["finetune_curve"]] == [0, 2, 4]
+    assert [i for i, _, _ in data["finetune_curve"]] == [0, 2, 4]
     assert set(data["comparison"]["paired"]) == {"random"}
     assert data["pictures"] and all((tmp_path / p).is_file() for p in data["pictures"])
     assert "| SSL-NBV (shipped) |" in report and "p (paired t-test)" in report

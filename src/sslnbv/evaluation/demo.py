@@ -20,7 +20,7 @@ import numpy as np
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.figures import plot_recon_curves
 from sslnbv.evaluation.harness import plan_episodes, run_episodes, summary_of
-from sslnbv.evaluation.stats import paired_comparison, views_to_text
+from sslnbv.evaluation.stats import mean_ci95, paired_comparison, views_to_text
 from sslnbv.learning.checkpoint import checkpoint_label
 from sslnbv.progress import progress_bar
 from sslnbv.world.scenarios import get_scenario
@@ -38,7 +38,7 @@ class DemoConfig:
     """Paired cycles per planner."""
     baselines: tuple[str, ...] = ("random", "predefined", "voxel")
     """Classic planners to beat."""
-    finetune_iterations: int = 150
+    finetune_iterations: int = 100
     """Online SSL-NBV iterations on S2 (robot motions, one weak label each)."""
     finetune_eval_every: int = 50
     """Iterations between two points of the fine-tuning learning curve."""
@@ -79,10 +79,12 @@ def compare_planners(cfg: DemoConfig, out_dir: Path, seed: int, workers: int | N
     return {"test_plants": list(test), "summaries": summaries, "paired": paired}
 
 
-def finetune_s2(cfg: DemoConfig, out_dir: Path, seed: int) -> list[tuple[int, float]]:
+def finetune_s2(cfg: DemoConfig, out_dir: Path, seed: int
+                ) -> list[tuple[int, float, float]]:
     """Fine-tune the shipped network online on S2's training peppers, keeping a copy every
     ``finetune_eval_every`` iterations; the learning curve is each copy's AUC on the same
-    fixed cycles of S2's test pepper, never trained on (iteration 0: the S1 network)."""
+    fixed cycles of S2's test pepper, never trained on (iteration 0: the S1 network), as
+    (iteration, mean AUC, 95 % CI half-width)."""
     import torch
 
     from sslnbv.learning.config import ssl_config
@@ -110,23 +112,24 @@ def finetune_s2(cfg: DemoConfig, out_dir: Path, seed: int) -> list[tuple[int, fl
     with progress_bar("demo: scoring the fine-tuned networks on P1", len(points)) as tick:
         for iteration, ckpt in points:
             records = run_episodes(factory, "sslnbv", episodes, {"checkpoint": ckpt}, 1)
-            curve.append((iteration, summary_of(records, "s2", "sslnbv")["auc"]))
+            mean, ci = mean_ci95(np.array([[np.mean(r.recon_ratio)] for r in records]))
+            curve.append((iteration, float(mean[0]), float(ci[0, 1] - mean[0])))
             tick()
     plot_learning_curve(curve, out_dir / "finetune_s2.png", test)
     return curve
 
 
-def plot_learning_curve(curve: list[tuple[int, float]], path: Path,
+def plot_learning_curve(curve: list[tuple[int, float, float]], path: Path,
                         test: tuple[str, ...]) -> Path:
-    """Test-plant AUC against fine-tuning iterations."""
+    """Test-plant AUC (95 % CI bars) against fine-tuning iterations."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.0, 3.6), dpi=120)
-    its, r = zip(*curve, strict=True)
-    ax.plot(its, r, marker="o")
+    its, auc, half = zip(*curve, strict=True)
+    ax.errorbar(its, auc, yerr=half, marker="o", capsize=3)
     ax.set_xlabel("online iterations on S2 (robot motions)")
     ax.set_ylabel(f"AUC on test pepper {', '.join(test)} (mean R over views)")
     ax.set_title("Fine-tuning the S1 network on peppers (S2), self-supervised")
@@ -149,7 +152,7 @@ def scan_pictures(cfg: DemoConfig, out_dir: Path, seed: int) -> list[str]:
 
 
 def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
-                      curve: list[tuple[int, float]], pictures: list[str]) -> Path:
+                      curve: list[tuple[int, float, float]], pictures: list[str]) -> Path:
     """``report.md`` in plain words, with the figures and the paired table."""
     s = {x["planner"]: x for x in comparison["summaries"]}
     ours = s["sslnbv"]
@@ -173,19 +176,23 @@ def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
         lines.append(f"| {summ['label']} | {r[1]:.3f} / {r[3]:.3f} / {r[5]:.3f} / "
                      f"{r[-1]:.3f} | {views_to_text(summ, 0.8)} / {views_to_text(summ, 0.9)}"
                      f" | {summ['auc']:.3f} | {cells[0]} | {cells[1]} |")
-    ahead = [b for b, g in comparison["paired"].items() if g["d_auc"] > 0 and g["p_auc"] < 0.05]
+    verdict = {b: "ahead of" if g["p_auc"] < 0.05 and g["d_auc"] > 0 else "behind" if
+               g["p_auc"] < 0.05 else "level with" for b, g in comparison["paired"].items()}
+    said = "; ".join(f"{v} {', '.join(b for b in verdict if verdict[b] == v)}"
+                     for v in ("ahead of", "level with", "behind") if v in verdict.values())
     lines += ["", f"**What it shows.** The learned planner reaches "
-              f"{ours['recon_ratio_mean'][3]:.0%} of the plant's surface after 4 views; it is "
-              f"significantly ahead (p < 0.05) of: {', '.join(ahead) or 'none'}. "
-              "AUC is the mean R over the views of a scan (higher: faster reconstruction).", "",
+              f"{ours['recon_ratio_mean'][3]:.0%} of the plant's surface after 4 views. "
+              f"On these scans it is {said} (p < 0.05 counts as ahead or behind). AUC is the "
+              "mean R over the views of a scan (higher: faster reconstruction).", "",
               "## Learning on a new crop, online", "",
               "![fine-tuning learning curve](finetune_s2.png)", "",
               f"The same network then keeps learning on peppers (scenario S2) from its own "
               f"captures: {cfg.finetune_iterations} robot motions, each labelled by what it "
               f"added to the cloud (the `{checkpoint_label(cfg.network)}` IG label). Its AUC "
               f"on the same {cfg.finetune_eval_cycles} scans of the test pepper, never "
-              f"trained on: " + ", ".join(f"{r:.3f} after {i}" for i, r in curve)
-              + " iterations.", "",
+              f"trained on: " + ", ".join(f"{r:.3f} ± {h:.3f} after {i}" for i, r, h in curve)
+              + " iterations (95 % CI; a short run: differences inside the bars are noise, "
+              "the paper fine-tunes for 12,400 iterations).", "",
               "## One scan, step by step", ""]
     lines += [f"![{Path(p).stem}]({p})" for p in pictures]
     lines += ["", "## Going further", "",
