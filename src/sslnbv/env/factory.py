@@ -66,6 +66,7 @@ class CycleFactory:
 
     def source(self, plant: str, placement, rng: np.random.Generator) -> ViewSource:
         if self.sensor is not None:
+            assert not isinstance(self.sensor, str)  # loaded in __post_init__
             return SensorSource(self.sensor, self.scenario, plant=plant, placement=placement)
         mesh = self.mesh(plant)
         gt = None

@@ -104,7 +104,8 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
     records: list[CycleRecord] = []
     with progress_bar(f"{planner} on {scenario.name}", len(episodes)) as bar:
         for fold in sets:
-            kwargs = {"checkpoint": _fold_checkpoint(config, fold)} if config.checkpoint else {}
+            kwargs: dict[str, Any] = ({"checkpoint": _fold_checkpoint(config, fold)}
+                                      if config.checkpoint else {})
             if config.device is not None:
                 kwargs["device"] = config.device
             group = [e for e in episodes if e.fold == fold]

@@ -147,7 +147,7 @@ def scan_pictures(cfg: DemoConfig, out_dir: Path, seed: int) -> list[str]:
     s1 = get_scenario("s1")
     plant = s1.test_plants(cfg.fold)[0]
     shown = show_cycle(s1, plant, "sslnbv", out_dir / "scan", seed=seed,
-                       checkpoint=cfg.network)
+                       checkpoint=Path(cfg.network))
     return [f"scan/{name}" for name in shown["pictures"].values()]
 
 

@@ -49,11 +49,11 @@ class PredefinedPlanner(Planner):
             raise ValueError("the pre-defined planner needs a cylinder candidate grid "
                              "(angles x heights); custom view sets have none")
         self.zigzag = zigzag_views(grid)
+        self.n_heights = grid[1]
         self.sequence = list(rng.permutation(self.zigzag))
 
     def start_view(self, view: int) -> int:
-        n_heights = self.cycle.grid_shape[1]  # type: ignore[index] - checked in reset
-        return self.zigzag[view // n_heights]  # index = angle * n_heights + height
+        return self.zigzag[view // self.n_heights]  # index = angle * n_heights + height
 
     def select(self, state: CycleState) -> int:
         for view in self.sequence:

@@ -196,7 +196,7 @@ def _captures(reader: Any, bag: Path, topics: BagTopics, tf: TransformBuffer
             continue  # no intrinsics yet
         pose = tf.lookup(topics.frame, _frame(msg.header.frame_id), _stamp_ns(msg.header),
                          topics.tf_tolerance_s)
-        frames.append(CloudFrame(cloud_points(msg), pose) if topics.cloud_topic
+        frames.append(CloudFrame(cloud_points(msg), pose) if k_matrix is None
                       else DepthFrame(depth_image(msg), k_matrix, pose))
     return frames
 

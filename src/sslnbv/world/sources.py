@@ -31,10 +31,16 @@ class ViewSource(Protocol):
     candidates: tuple[Pose, ...]
     camera: CameraIntrinsics
     delta_m: float
-    workspace_bounds_m: tuple[np.ndarray, np.ndarray] | None
-    """(lo, hi) corners of the box the plant stands in (the Voxel-NBV map), if known."""
-    grid_shape: tuple[int, int] | None
-    """(n_angles, n_heights) where the candidates are a cylinder grid, else None."""
+
+    @property
+    def workspace_bounds_m(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lo, hi) corners of the box the plant stands in (the Voxel-NBV map), if known."""
+        ...
+
+    @property
+    def grid_shape(self) -> tuple[int, int] | None:
+        """(n_angles, n_heights) where the candidates are a cylinder grid, else None."""
+        ...
 
     def capture(self, view: int) -> np.ndarray:
         """P^c at candidate ``view``: processed (n, 3) world-frame points, maybe empty."""
