@@ -31,7 +31,7 @@ def main(name: str, checkpoint: str, eval_dir: str, *baselines: str) -> None:
     result = {"cycles": ours["repetitions"], "views_to_0.8": ours["views_to_0.8"],
               "views_to_0.9": ours["views_to_0.9"], "auc": ours["auc"],
               "recon_ratio_mean": ours["recon_ratio_mean"],
-              "against": {row["name"]: {k: round(v, 4) for k, v in row["paired"].items()}
+              "against": {row["name"]: {k: float(f"{v:.4g}") for k, v in row["paired"].items()}
                           for row in rows[1:]}}
     s1 = get_scenario("s1")
     ckpt = load_checkpoint(checkpoint)
