@@ -243,6 +243,17 @@ def models(
     console.print(table)
 
 
+def _paired_rows(dirs: list[Path], names: str | None, folds: str | None,
+                 against: int = 0) -> list[dict]:
+    """``comparison_rows`` of evaluate results from the --names and --folds texts."""
+    from sslnbv.evaluation.compare import comparison_rows
+
+    labels = _csv(names) or None
+    if labels is not None and len(labels) != len(dirs):
+        raise ValueError(f"--names gives {len(labels)} names for {len(dirs)} directories")
+    return comparison_rows(dirs, labels, against, [int(f) for f in _csv(folds)] or None)
+
+
 @command
 def plot(
     dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate`."),
@@ -252,13 +263,9 @@ def plot(
     title: str | None = typer.Option(None, help="Figure title."),
 ) -> None:
     """Plot several planners' reconstruction curves with CI bands in one figure (Fig. 7)."""
-    from sslnbv.evaluation.compare import comparison_rows
     from sslnbv.evaluation.figures import plot_recon_curves
 
-    labels = _csv(names) or None
-    if labels is not None and len(labels) != len(dirs):
-        raise ValueError(f"--names gives {len(labels)} names for {len(dirs)} directories")
-    rows = comparison_rows(dirs, labels, folds=[int(f) for f in _csv(folds)] or None)
+    rows = _paired_rows(dirs, names, folds)
     plot_recon_curves([{**r["summary"], "label": r["name"], "scenario": ""} for r in rows],
                       out, title)
     console.print(f"figure written to {out}")
@@ -275,14 +282,11 @@ def compare(
     folds: str | None = typer.Option(None, help="Only these folds' cycles, e.g. 1 or 1,3."),
 ) -> None:
     """One table of several planners with paired differences and p-values (t-test)."""
-    from sslnbv.evaluation.compare import comparison_markdown, comparison_rows
+    from sslnbv.evaluation.compare import comparison_markdown
 
-    labels = _csv(names) or None
-    if labels is not None and len(labels) != len(dirs):
-        raise ValueError(f"--names gives {len(labels)} names for {len(dirs)} directories")
     if not 0 <= against < len(dirs):
         raise ValueError(f"--against must index one of the {len(dirs)} directories")
-    rows = comparison_rows(dirs, labels, against, [int(f) for f in _csv(folds)] or None)
+    rows = _paired_rows(dirs, names, folds, against)
     table = comparison_markdown(rows, rows[against]["name"])
     if out is not None:
         out.write_text(table)
