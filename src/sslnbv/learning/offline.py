@@ -113,6 +113,8 @@ def collect_cycle(run: _Run, cfg: OfflineConfig, env_factory: EnvFactory) -> Non
     """One cycle of random views; before every move, one sample labelled for all views."""
     rng = run.rngs["env"]
     cycle = env_factory(np.random.default_rng(int(rng.integers(2**63))))
+    if cfg.label != "coverage":
+        check_label(cycle, cfg.label)  # once a cycle, not once a view
     m = run.net.n_candidates
     state = cycle.reset(int(rng.integers(m)))
     ones = np.ones(m, dtype=np.float32)
@@ -130,10 +132,7 @@ def collect_cycle(run: _Run, cfg: OfflineConfig, env_factory: EnvFactory) -> Non
 
 def strong_label(cycle: ReconstructionCycle, view: int, label: str) -> float:
     """The offline label of ``view``: ground-truth ``coverage`` gain, or the cycle's own."""
-    if label == "coverage":
-        return cycle.coverage_gain(view)
-    check_label(cycle, label)
-    return cycle.candidate_label(view)
+    return cycle.coverage_gain(view) if label == "coverage" else cycle.candidate_label(view)
 
 
 def train_epoch(run: _Run, cfg: OfflineConfig, device: torch.device) -> float:
