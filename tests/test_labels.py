@@ -122,3 +122,28 @@ def test_a_checkpoints_label_is_used_by_its_planner_and_its_fine_tuning(tmp_path
                        run / "checkpoint.pt", "--out", tuned, "--json")
     assert code == 0, out
     assert json_of(out)["label"] == "count"
+
+
+def test_earlier_labels_are_the_label_against_each_earlier_cloud(make_cycle):
+    """Hindsight labels: the capture at a view against P^a after 1, 2, ... earlier views."""
+    views = (0, 11, 22, 5, 17)
+    cycle = make_cycle(3)
+    cycle.label, cycle._label_fn = "count", LABELS["count"]
+    state = cycle.reset(views[0])
+    clouds = [state.accumulated.copy()]
+    for view in views[1:]:
+        state = cycle.step(view)
+        clouds.append(state.accumulated.copy())
+    scale = count_scale(cycle.delta_m)
+    for position, view in enumerate(views):
+        got = cycle.earlier_labels(view)
+        cloud = cycle.capture(view)
+        brute = [LABELS["count"](ViewNovelty(
+            cloud, ~intersection_mask(cloud, acc, cycle.delta_m), len(acc), scale))
+            for acc in clouds[:position]]
+        assert got == pytest.approx(brute)
+        if position:
+            assert got[-1] == pytest.approx(state.label[position])
+    assert max(cycle.earlier_labels(views[-1])) > 0
+    with pytest.raises(ValueError):
+        cycle.earlier_labels(30)  # not visited

@@ -139,17 +139,20 @@ def test_a_cycle_needs_two_views(tmp_path):
                      device=CPU)
 
 
-def test_resume_is_exact_on_the_real_environment(make_cycle, tmp_path):
-    """The toy plant in small S1: a break at 4 (mid-cycle) and a resume to 8 == 8 straight."""
+@pytest.mark.parametrize("hindsight", [False, True])
+def test_resume_is_exact_on_the_real_environment(make_cycle, tmp_path, hindsight):
+    """The toy plant in small S1: a break at 4 (mid-cycle) and a resume to 8 == 8 straight,
+    with hindsight labels too (the resumed cycle relabels the samples stored before)."""
 
     def factory(rng):
         return make_cycle(int(rng.integers(2**31)))
 
-    straight = train_sslnbv(ssl_config("tiny", iterations=8), factory, tmp_path / "a", 0,
-                            device=CPU)
-    train_sslnbv(ssl_config("tiny", iterations=4), factory, tmp_path / "b", 0, device=CPU)
-    resumed = train_sslnbv(ssl_config("tiny", iterations=8), factory, tmp_path / "b", 0,
-                           resume=True, device=CPU)
+    def config(iterations):
+        return ssl_config("tiny", iterations=iterations, hindsight=hindsight)
+
+    straight = train_sslnbv(config(8), factory, tmp_path / "a", 0, device=CPU)
+    train_sslnbv(config(4), factory, tmp_path / "b", 0, device=CPU)
+    resumed = train_sslnbv(config(8), factory, tmp_path / "b", 0, resume=True, device=CPU)
     a, b = load_checkpoint(straight), load_checkpoint(resumed)
     assert a["n_candidates"] == 33
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
@@ -165,3 +168,37 @@ def test_snapshots_are_the_run_at_their_iteration(tmp_path):
     short = load_checkpoint(train_sslnbv(ssl_config("tiny", iterations=7), fake_factory,
                                          tmp_path / "short", rng_seed=2, device=CPU))
     assert all(torch.equal(snap["model"][k], short["model"][k]) for k in short["model"])
+
+
+def test_hindsight_labels_each_sample_with_every_later_view_of_its_cycle(make_cycle, tmp_path):
+    """cfg.hindsight: the sample of the k-th state of a cycle is labelled at the views taken
+    after it in that cycle, each with its true label against that state's cloud; the
+    annotations stay one per motion."""
+    seeds = []
+
+    def factory(rng):
+        seeds.append(int(rng.integers(2**31)))
+        return make_cycle(seeds[-1])
+
+    cfg = ssl_config("tiny", iterations=6, hindsight=True, label="share")
+    ckpt = load_checkpoint(train_sslnbv(cfg, factory, tmp_path, 0, device=CPU))
+    assert ckpt["annotations"] == 6
+    buf = ckpt["buffer"]
+    # n = 4 views: 3 samples per cycle, labelled at 3, 2 and 1 views
+    assert buf["mask"].sum(1).tolist() == [3, 2, 1, 3, 2, 1]
+    for c, seed in enumerate(seeds[:2]):
+        samples = range(3 * c, 3 * c + 3)
+        # the cycle's views from its samples: V grows by one view per state
+        visited = [set(np.flatnonzero(buf["view_state"][s].numpy())) for s in samples]
+        views = [*visited[0], *((visited[k + 1] - visited[k]).pop() for k in range(2)),
+                 int(np.flatnonzero(buf["mask"][3 * c + 2].numpy())[0])]
+        cycle = make_cycle(seed)
+        cycle.reset(views[0])
+        for view in views[1:]:
+            cycle.step(view)
+        for k, s in enumerate(samples):
+            assert set(np.flatnonzero(buf["mask"][s].numpy())) == set(views[k + 1:])
+            for view in views[k + 1:]:
+                assert float(buf["target"][s, view]) == pytest.approx(
+                    cycle.earlier_labels(view)[k], abs=1e-6)
+    assert views == ckpt["extra"]["history"]  # the last cycle, as the checkpoint has it

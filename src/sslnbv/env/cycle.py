@@ -137,6 +137,8 @@ class ReconstructionCycle:
         self._novel: dict[int, np.ndarray] = {}
         self._gt_pairs: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._clouds: dict[int, np.ndarray] = {}
+        self._fresh: list[np.ndarray] = []  # P^n of each view in order: P^a = their union
+        self._fresh_trees: dict[int, cKDTree] = {}
 
     def step(self, view: int) -> CycleState:
         """Move to ``view``: capture P^c (step 3), measure its IG by Eq. 2 (step 4), fuse it
@@ -148,6 +150,7 @@ class ReconstructionCycle:
         s.ig.append(share(novelty))
         s.label.append(self._label_fn(novelty))
         s.accumulated = np.vstack([s.accumulated, fresh])
+        self._fresh.append(fresh)
         s.visited[view] = True
         s.history.append(view)
         s.observations.append(Observation(view, self.candidates[view], novelty.cloud))
@@ -229,6 +232,33 @@ class ReconstructionCycle:
     def candidate_label(self, view: int) -> float:
         """True value of the cycle's label at ``view`` (captures, does not fuse)."""
         return self._label_fn(self.novelty(view))
+
+    def earlier_labels(self, view: int) -> list[float]:
+        """The label of the capture at visited ``view`` against P^a as it was after each
+        view taken before it: entry k is measured against the first k + 1 views' points,
+        so the last entry is ``view``'s own label in :attr:`CycleState.label`.
+
+        Hindsight labels (ours, ``SSLConfig.hindsight``): from the robot's own captures
+        only, what an earlier state would have gained at ``view``.
+        """
+        position = self.state.history.index(view)  # raises if not visited
+        cloud = self.capture(view)
+        near = np.zeros(len(cloud), dtype=bool)
+        labels, n_accumulated = [], 0
+        for k in range(position):
+            near |= self._near_fresh(cloud, k)
+            n_accumulated += len(self._fresh[k])
+            labels.append(self._label_fn(ViewNovelty(cloud, ~near, n_accumulated,
+                                                     self._count_scale)))
+        return labels
+
+    def _near_fresh(self, cloud: np.ndarray, k: int) -> np.ndarray:
+        """Which points of ``cloud`` lie within delta of the k-th view's P^n."""
+        if len(self._fresh[k]) == 0 or len(cloud) == 0:
+            return np.zeros(len(cloud), dtype=bool)
+        if k not in self._fresh_trees:
+            self._fresh_trees[k] = cKDTree(self._fresh[k])
+        return intersection_mask(cloud, self._fresh_trees[k], self.delta_m)
 
     def coverage_gain(self, view: int) -> float:
         """Share of P^o that ``view`` would add to R (the Oracle's criterion)."""

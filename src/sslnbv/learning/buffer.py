@@ -69,6 +69,15 @@ class ReplayBuffer:
         self.pos = (i + 1) % self.capacity
         self.full = self.full or self.pos == 0
 
+    def relabel(self, view: int, values: list[float]) -> None:
+        """Label ``view`` with ``values`` in the ``len(values)`` samples stored last,
+        oldest first, and unmask it there (hindsight labels, ``SSLConfig.hindsight``).
+        Values of samples the ring has already overwritten are dropped."""
+        n = min(len(values), len(self))
+        slots = (self.pos - n + np.arange(n)) % self.capacity
+        self.target[slots, view] = values[len(values) - n:]
+        self.mask[slots, view] = 1.0
+
     def get(self, indices: np.ndarray, device: torch.device | None = None) -> ReplayBatch:
         """The samples at ``indices`` (B,) as tensors on ``device``."""
         return ReplayBatch(*(torch.as_tensor(getattr(self, f)[indices], device=device)

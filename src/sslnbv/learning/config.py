@@ -78,6 +78,11 @@ class SSLConfig:
     label: str = "share"
     """The measured IG the network learns (step 4): ``share`` is Eq. 2, the paper's; any
     label of :data:`sslnbv.geometry.metrics.LABELS` (``count``, ``log_count``, ...)."""
+    hindsight: bool = False
+    """Ours, not the paper's: each capture also labels the samples of the cycle's earlier
+    states, with its label against P^a as it was then (:meth:`ReconstructionCycle.
+    earlier_labels`). The robot's own data only, no extra motion: A_ssl is unchanged,
+    but a sample gathers the labels of every view taken after it."""
     iterations: int = 50_000
     """T: training iterations (robot motions), section 2.2.3 / 4.3.3."""
     augment_symmetry: bool = False

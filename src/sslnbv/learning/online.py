@@ -139,6 +139,10 @@ def train_sslnbv(
         run.annotations += 1  # one robot motion = one (weak) annotation of A_ssl
         # (5) Store b_t = {P^a_t, V_t, G_t}; G_t is zero but at v_{t+1}, and the mask a
         #     of Eq. 5 marks that single view, so the other M - 1 outputs are not trained.
+        #     Ours (cfg.hindsight): the capture also labels v_{t+1} in the samples of this
+        #     cycle's earlier states, as measured against their P^a.
+        if cfg.hindsight:
+            buffer.relabel(view, run.cycle.earlier_labels(view)[:-1])
         target, mask = weak_target(view, label, net.n_candidates)
         buffer.add(points, view_state, target, mask)
         # (7) Once D holds more than N samples: one Adam step on a random batch B_t
