@@ -42,13 +42,26 @@ def _leaf_area(mesh) -> float:
 
 
 def test_registry_ids_and_classes() -> None:
-    assert PLANT_IDS == tuple([f"T{i}" for i in range(1, 11)] + ["P1", "P2", "P3"])
+    tomatoes = [f"T{i}" for i in range(1, 11)] + ["RT1", "RT2", "RT3"]
+    assert PLANT_IDS == tuple(tomatoes + ["P1", "P2", "P3"])
     classes = [plant_spec(p).plant_class for p in PLANT_IDS]
-    assert classes == ["A"] * 5 + ["B"] * 5 + ["P"] * 3
-    assert {plant_spec(p).species for p in PLANT_IDS[:10]} == {"tomato"}
-    assert {plant_spec(p).species for p in PLANT_IDS[10:]} == {"pepper"}
-    for pid in PLANT_IDS:
-        assert 0.4 <= plant_spec(pid).target_height_m <= 0.6
+    assert classes == ["A"] * 5 + ["B"] * 5 + ["R"] * 3 + ["P"] * 3
+    assert {plant_spec(p).species for p in tomatoes} == {"tomato"}
+    assert {plant_spec(p).species for p in PLANT_IDS[13:]} == {"pepper"}
+    for pid in PLANT_IDS:  # the workspace holds plants up to 0.7 m
+        assert 0.4 <= plant_spec(pid).target_height_m <= 0.7
+    # RW's plants are grown apart from S1's (own seeds) and older than any of them
+    s1_specs = [plant_spec(p) for p in tomatoes[:10]]
+    for pid in ("RT1", "RT2", "RT3"):
+        spec = plant_spec(pid)
+        assert spec.seed not in {s.seed for s in s1_specs}
+        assert spec.age_days > max(s.age_days for s in s1_specs)
+
+
+def test_rw_tests_on_plants_no_s1_network_has_seen() -> None:
+    from sslnbv.world.scenarios import get_scenario
+
+    assert set(get_scenario("rw").plants).isdisjoint(get_scenario("s1").plants)
 
 
 def test_tomato_leaves_alternate_near_180_degrees() -> None:

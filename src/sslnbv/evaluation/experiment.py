@@ -4,8 +4,9 @@
   every planner on the test plants (Q1, Fig. 7, Table 1), and SSL-NBV's networks at
   fixed ratios of PC-NBV's annotations against it (Fig. 8).
 * ``s2``: the S1 networks on pepper, before and after fine-tuning (Q2, Q3, Fig. 9).
-* ``rw``: simulated noisy captures collected as a dataset, the S1 networks fine-tuned on
-  it and every planner replayed on it (Q4, Fig. 10, Fig. 11).
+* ``rw``: simulated noisy captures of RW's own plants (RT1-RT3) collected as a dataset,
+  networks pre-trained on all of S1's T1-T10 fine-tuned on it and every planner replayed
+  on it (Q4, Fig. 10, Fig. 11).
 
 Every report pairs each planner with SSL-NBV on the same cycles (AUC and R(final):
 difference, 95 % CI, two-sided paired t-test), and runs Voxel-NBV both as the authors did
@@ -182,11 +183,16 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int, workers: in
     return {"efficiency": result, "efficiency_figure": figure}
 
 
-def _s1_checkpoints(out: Path, b: Budget, seed: int, init: Path | None) -> dict[str, Path]:
-    """The S1 networks to start from: ``init`` for both, or S1 trained at this budget."""
+def _s1_checkpoints(out: Path, b: Budget, seed: int, init: Path | None,
+                    all_plants: bool = False) -> dict[str, Path]:
+    """The S1 networks to start from: ``init`` for both, or S1 trained at this budget on
+    fold 1's training plants, or on all of T1-T10 (``all_plants``: RW, whose plants
+    RT1-RT3 are none of them)."""
     if init is not None:
         return {"sslnbv": init, "pcnbv": init}
     s1 = replace(get_scenario("s1"), camera=b.camera) if b.camera else get_scenario("s1")
+    if all_plants:  # one fold without test plants: every S1 plant trains
+        s1 = replace(s1, folds=((),))
     _train_pair(s1, b, out / "s1", 1, seed)
     return {m: out / "s1" / "fold1" / m / "checkpoint.pt" for m in ("sslnbv", "pcnbv")}
 
@@ -218,7 +224,7 @@ def _rw(scenario, b, out, seed, workers, init) -> dict:
         sources = {(p, pl.label()): factory.source(p, pl, rng)
                    for p in scenario.plants for pl in scenario.placements()}
         collect_dataset(dataset, scenario, sources)
-    base = _s1_checkpoints(out, b, seed, init)
+    base = _s1_checkpoints(out, b, seed, init, all_plants=True)
     trained = _finetune(scenario, b, out, seed, base, ("sslnbv", "pcnbv"), dataset)
     learned = {m: out / "fold{fold}" / f"{m}-finetuned" / "checkpoint.pt"
                for m in ("sslnbv", "pcnbv")}

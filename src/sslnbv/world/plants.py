@@ -56,11 +56,12 @@ class PlantSpec:
     Attributes
     ----------
     id : str
-        ``"T1"`` ... ``"T10"``, ``"P1"`` ... ``"P3"``.
+        ``"T1"`` ... ``"T10"``, ``"RT1"`` ... ``"RT3"``, ``"P1"`` ... ``"P3"``.
     species : str
         ``"tomato"`` or ``"pepper"``.
     plant_class : str
-        ``"A"`` (simpler tomato), ``"B"`` (more complex tomato) or ``"P"`` (pepper).
+        ``"A"`` (simpler tomato), ``"B"`` (more complex tomato), ``"R"`` (RW's older
+        greenhouse tomato) or ``"P"`` (pepper).
     age_days : float
         Plant age handed to Helios.
     seed : int
@@ -145,6 +146,11 @@ _SPECS: dict[str, PlantSpec] = {
         _tomato("T8", "B", 18, 88, 0.52, 3.9, 25, 0.028, truss_p=0.6),
         _tomato("T9", "B", 19, 88, 0.58, 3.9, 25, 0.030, truss_p=0.6),
         _tomato("T10", "B", 20, 90, 0.60, 4.0, 26, 0.028, truss_p=0.5),
+        # RW: greenhouse tomatoes grown apart from T1-T10 (own seeds), older and larger,
+        # so that RW's networks, pre-trained on all of T1-T10, meet none of its test plants
+        _tomato("RT1", "R", 31, 100, 0.62, 4.1, 27, 0.029, truss_p=0.6),
+        _tomato("RT2", "R", 32, 105, 0.65, 3.8, 28, 0.028, truss_p=0.6),
+        _tomato("RT3", "R", 33, 110, 0.68, 3.7, 28, 0.030, truss_p=0.7),
         # peppers (S2)
         _pepper("P1", 21, 70, 0.45, 1.6),
         _pepper("P2", 22, 80, 0.50, 1.7),
@@ -153,7 +159,8 @@ _SPECS: dict[str, PlantSpec] = {
 }
 
 PLANT_IDS: tuple[str, ...] = tuple(_SPECS)
-"""Built-in plant ids: T1-T5 (class A), T6-T10 (class B), P1-P3 (pepper)."""
+"""Built-in plant ids: T1-T5 (class A), T6-T10 (class B), RT1-RT3 (RW's greenhouse
+tomatoes, class R), P1-P3 (pepper)."""
 
 
 def plant_spec(pid: str) -> PlantSpec:

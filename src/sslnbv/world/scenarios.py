@@ -149,6 +149,8 @@ class Scenario:
 
 
 def _rw() -> Scenario:
+    # Its own plants, RT1-RT3 (older greenhouse tomatoes), so that no RW test plant was
+    # seen by the S1 networks it starts from (paper section 2.2.3 fine-tunes S1's).
     # Robot frame: plant at (0.9, 0, 0.65); views on a semi-cylinder on the robot's side.
     angles = tuple(180.0 + a for a in np.linspace(-60.0, 60.0, 11))
     return Scenario(
@@ -157,7 +159,7 @@ def _rw() -> Scenario:
         rotations_deg=(0.0, 90.0, 180.0, 270.0), n_views=15, delta_m=0.01,
         processing=Processing(voxel_size_m=0.01, range_m=(0.1, 1.0), sor_neighbors=20),
         noise=NoiseModel(), ground_truth_from_views=True,
-        plants=("T1", "T6", "T8"), folds=(("T1",), ("T6",), ("T8",)),
+        plants=("RT1", "RT2", "RT3"), folds=(("RT1",), ("RT2",), ("RT3",)),
     )
 
 
