@@ -133,6 +133,18 @@ def test_resume_with_another_config_warns(tmp_path, caplog):
     assert "changed config" not in caplog.text  # iterations alone may change
 
 
+def test_a_field_added_since_the_checkpoint_is_no_change(caplog):
+    """A checkpoint written before a config field existed resumes without a warning."""
+    from sslnbv.learning.online import warn_config_change
+
+    with caplog.at_level("WARNING"):
+        warn_config_change({"lr": 0.001}, {"lr": 0.001, "hindsight": False})
+    assert "changed config" not in caplog.text
+    with caplog.at_level("WARNING"):
+        warn_config_change({"lr": 0.001, "hindsight": True}, {"lr": 0.001, "hindsight": False})
+    assert "changed config (hindsight)" in caplog.text
+
+
 def test_a_cycle_needs_two_views(tmp_path):
     with pytest.raises(ValueError, match="at least 2 views"):
         train_sslnbv(ssl_config("tiny", views_per_cycle=1), fake_factory, tmp_path, 0,

@@ -381,9 +381,10 @@ RESUME_MAY_CHANGE = ("iterations", "epochs", "eval_every", "eval_cycles", "check
 
 
 def warn_config_change(saved: dict[str, Any], now: dict[str, Any]) -> None:
-    """Log the fields (other than :data:`RESUME_MAY_CHANGE`) a resume changes."""
+    """Log the fields (other than :data:`RESUME_MAY_CHANGE`) a resume changes. A field
+    the checkpoint lacks was added to the config after it was written: not a change."""
     changed = sorted(k for k in set(saved) | set(now)
-                     if k not in RESUME_MAY_CHANGE and saved.get(k) != now.get(k))
+                     if k not in RESUME_MAY_CHANGE and k in saved and saved[k] != now.get(k))
     if changed:
         log.warning("resuming with a changed config (%s): the network and the optimiser "
                     "keep the checkpoint's settings, other changes apply from here on",
