@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -291,6 +292,34 @@ def compare(
     if out is not None:
         out.write_text(table)
     console.print(table)
+
+
+@command
+def ranking(
+    planners: str = typer.Option(..., help="Planners that score views, comma-separated: a "
+                                 "name, or NAME@CHECKPOINT (e.g. voxel,sslnbv@s1-fold1)."),
+    scenario: str = typer.Option("s1", help=SCENARIO_HELP),
+    fold: int = typer.Option(1, help="Fold whose test plants the states come from."),
+    reps: int = typer.Option(12, help="Cycles; each gives n - 1 states."),
+    seed: int = typer.Option(0, help="Seed of the cycles and of the random views."),
+    out: Path | None = typer.Option(None, help="Also write ranking.json and ranking.md here."),
+    json_out: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """How well each planner's scores rank the views against their true new points."""
+    from sslnbv.evaluation.ranking import PlannerSpec, ranking_markdown, ranking_quality
+
+    _validate(None, out, reps=(reps, 1), seed=(seed, 0))
+    specs = [PlannerSpec.parse(p) for p in _csv(planners)]
+    result = ranking_quality(_scenario(scenario, None), specs, fold, reps, seed=seed)
+    table = "\n".join(ranking_markdown(result)) + "\n"
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "ranking.json").write_text(json.dumps(result, indent=1))
+        (out / "ranking.md").write_text(table)
+    if json_out:
+        emit_json(result)
+    else:
+        console.print(table)
 
 
 @command
