@@ -27,11 +27,11 @@ def json_of(output: str) -> dict:
     return json.loads(next(line for line in output.splitlines() if line.startswith("{")))
 
 
-def test_plants_lists_thirteen():
+def test_plants_lists_sixteen():
     code, out = invoke("plants", "--json")
     assert code == 0
     ids = [p["id"] for p in json_of(out)["plants"]]
-    assert ids == [f"T{i}" for i in range(1, 11)] + ["P1", "P2", "P3"]
+    assert ids == [f"T{i}" for i in range(1, 11)] + ["RT1", "RT2", "RT3", "P1", "P2", "P3"]
 
 
 def test_scan_gives_ig_and_rising_ratio(tmp_path):
@@ -108,6 +108,17 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
     a_ssl = round(0.02 * 24 * 33)
     assert (tmp_path / "fold1" / "sslnbv" / f"checkpoint-{a_ssl}.pt").is_file()
     assert f"| 0.020 | {a_ssl} |" in text and "training stops" in text
+
+    # a rerun resumes by stage: nothing finished is trained or evaluated again ...
+    finished = [tmp_path / "fold1" / m / "checkpoint.pt" for m in ("sslnbv", "pcnbv")] + [
+        tmp_path / "eval" / p / "summary.json" for p in ("random", "sslnbv", "pcnbv")]
+    stamps = [p.stat().st_mtime_ns for p in finished]
+    (tmp_path / "eval" / "oracle" / "summary.json").unlink()  # ... but what is missing is
+    assert run_experiment("s1", tmp_path, "tiny", scenario=world).read_text() == text
+    assert [p.stat().st_mtime_ns for p in finished] == stamps
+    assert (tmp_path / "eval" / "oracle" / "summary.json").is_file()
+    run_experiment("s1", tmp_path, "tiny", scenario=world, force=True)  # --force redoes all
+    assert all(p.stat().st_mtime_ns > t for p, t in zip(finished, stamps, strict=True))
 
 
 def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):

@@ -20,3 +20,20 @@ def test_two_workers_give_the_cycles_of_one(tmp_path, small_s1, monkeypatch):
     one, two = (read_runs_csv(tmp_path / w / "runs.csv") for w in ("1", "2"))
     assert len(one) == 4 and one == two
     assert len({tuple(c) for c in one.values()}) > 1  # different cycles, not one repeated
+
+
+def test_reuse_reads_back_only_the_same_question(tmp_path, small_s1):
+    """EvalConfig.reuse returns a finished result run with the same settings, and runs
+    again when a setting (here the cycles, the seed) differs."""
+    from dataclasses import replace
+
+    world = replace(small_s1, plants=("toy",), folds=(("toy",),))
+    first = run_evaluation(world, "random", tmp_path, EvalConfig(reps=2, seed=1, workers=1))
+    stamp = (tmp_path / "runs.csv").stat().st_mtime_ns
+    again = run_evaluation(world, "random", tmp_path,
+                           EvalConfig(reps=2, seed=1, workers=1, reuse=True))
+    assert again == first and (tmp_path / "runs.csv").stat().st_mtime_ns == stamp
+    for changed in (EvalConfig(reps=3, seed=1, workers=1, reuse=True),
+                    EvalConfig(reps=3, seed=2, workers=1, reuse=True)):
+        result = run_evaluation(world, "random", tmp_path, changed)
+        assert (result["repetitions"], result["seed"]) == (3, changed.seed)

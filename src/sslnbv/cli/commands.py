@@ -384,13 +384,15 @@ def experiment(
     workers: int = typer.Option(0, help="Evaluation worker processes (0: all cores)."),
     init: Path | None = typer.Option(None, help="s2/rw: the S1 checkpoint to fine-tune "
                                     "(default: train S1 first at this budget)."),
+    force: bool = typer.Option(False, help="Redo every stage; by default a rerun into the "
+                               "same --out resumes training runs and skips finished "
+                               "evaluations."),
 ) -> None:
     """Run a whole experiment of the paper: training, every planner, report.md."""
     from sslnbv.evaluation.experiment import run_experiment
 
     _validate(out_dir=out, workers=(workers, 0), seed=(seed, 0))
-
-    report = run_experiment(name, out, budget, seed, workers or None, init)
+    report = run_experiment(name, out, budget, seed, workers or None, init, force=force)
     console.print(f"report written to {report}")
 
 

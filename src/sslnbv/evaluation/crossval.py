@@ -66,6 +66,10 @@ class EvalConfig:
     device: str | None = None
     """Torch device of a planner that takes one (the learned ones, Voxel-NBV's); default
     the planner's own choice (a CUDA GPU where there is one)."""
+    reuse: bool = False
+    """Return the result already in the output directory instead of running again, where
+    it is this planner's with the same checkpoint, folds, cycles, seed and label (how
+    ``sslnbv experiment`` skips the stages a previous run finished)."""
 
 
 def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
@@ -85,6 +89,8 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
     from sslnbv.progress import progress_bar
 
     check_planner(planner)
+    if config.reuse and (done := _finished(Path(out_dir), planner, config)) is not None:
+        return done
     if config.dataset is not None:
         read_dataset_meta(config.dataset)  # fails clearly when it is not a dataset
     sets = fold_sets(scenario, config.folds, config.plants)
@@ -121,6 +127,23 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
 
         plot_recon_curves([summary, *load_summaries(compare)], Path(out_dir) / "compare.png")
     return summary
+
+
+def _finished(out_dir: Path, planner: str, config: EvalConfig) -> dict | None:
+    """The summary in ``out_dir`` where it answers the same question as ``config``."""
+    path = out_dir / "summary.json"
+    if not path.is_file() or config.plants is not None:
+        return None
+    summary = json.loads(path.read_text())
+    folds = summary.get("folds", [])
+    same = (summary.get("planner") == planner and summary.get("seed") == config.seed
+            and summary.get("checkpoint") == (str(config.checkpoint) if config.checkpoint
+                                              else None)
+            and (config.folds is None or list(config.folds) == folds)
+            and summary.get("repetitions") == config.reps * len(folds)
+            and summary.get("dataset") == (str(config.dataset) if config.dataset else None)
+            and config.label in (None, summary.get("ig_label")))
+    return summary if same else None
 
 
 def _fold_checkpoint(config: EvalConfig, fold: int) -> Path:

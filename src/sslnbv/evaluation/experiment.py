@@ -35,6 +35,7 @@ from sslnbv.evaluation.efficiency import (
 )
 from sslnbv.evaluation.figures import plot_recon_curves
 from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.learning.checkpoint import CHECKPOINT_NAME
 from sslnbv.learning.train import train_method
 from sslnbv.world.scenarios import Scenario, get_scenario
 
@@ -67,6 +68,10 @@ class Budget:
     """Baseline planners evaluated beside the learned ones."""
     methods: tuple[str, ...] = ("sslnbv", "pcnbv")
     """Learned planners trained (PC-NBV's offline labels are the costly part)."""
+    redo: bool = False
+    """Run every stage again (``--force``). Otherwise a rerun skips what a previous run
+    finished and continues what it left half done: a training run is resumed from its
+    checkpoint, an evaluation with the same settings is read back."""
 
 
 BUDGETS = {
@@ -79,15 +84,16 @@ BUDGETS = {
 
 def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0,
                    workers: int | None = None, init: Path | None = None,
-                   scenario: Scenario | None = None) -> Path:
+                   scenario: Scenario | None = None, force: bool = False) -> Path:
     """Run experiment ``name`` (s1, s2, rw) and write ``out_dir/report.md``.
 
     ``scenario`` replaces the named scenario's world (its plants and folds, say) while
-    keeping the experiment's protocol.
+    keeping the experiment's protocol. A rerun into the same ``out_dir`` resumes: stages
+    already finished are skipped, unless ``force`` (:attr:`Budget.redo`).
     """
     if budget not in BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; choose one of {', '.join(BUDGETS)}")
-    b = BUDGETS[budget]
+    b = replace(BUDGETS[budget], redo=force)
     out_dir = Path(out_dir)
     scenario = scenario or get_scenario(name)
     if b.camera is not None:
@@ -103,8 +109,9 @@ def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int,
     """``method`` trained at the budget's size: T iterations (SSL-NBV) or F samples;
     SSL-NBV keeps its network at the iterations ``snapshots``."""
     keep = (f"snapshot_at={','.join(map(str, snapshots))}",) if snapshots else ()
+    resume = not b.redo and (Path(out_dir) / CHECKPOINT_NAME).is_file()
     return train_method(method, scenario, out_dir, fold=fold, preset=b.preset, seed=seed,
-                        dataset=dataset, init=init, settings=keep,
+                        dataset=dataset, init=init, settings=keep, resume=resume,
                         iterations=b.iterations if method == "sslnbv" else None,
                         samples=b.pcnbv_samples if method == "pcnbv" else None)
 
@@ -136,7 +143,7 @@ def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int, workers: 
         where = out / "eval" / label.replace(":", "-")
         s = evaluate_planner(scenario, planner, where, checkpoint=ckpt,
                              folds=list(_folds(scenario, b)), reps=b.reps, dataset=dataset,
-                             seed=seed, workers=workers)
+                             seed=seed, workers=workers, reuse=not b.redo)
         s["label"], s["eval_dir"] = label, str(where)
         summaries.append(s)
     plot_recon_curves(summaries, out / "recon_ratio.png")
@@ -177,7 +184,7 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int, workers: in
     result = annotation_efficiency(scenario, out / f"fold{k}" / run_name, out / "eval" / "pcnbv",
                                    out / "efficiency", k, trained[k]["pcnbv"]["annotations"],
                                    final_eval=out / "eval" / "sslnbv", reps=b.reps, seed=seed,
-                                   workers=workers, dataset=dataset)
+                                   workers=workers, dataset=dataset, reuse=not b.redo)
     plot_efficiency(result, out / "annotation_efficiency.png",
                     f"{figure}: annotation efficiency, {scenario.name.upper()} fold {k}")
     return {"efficiency": result, "efficiency_figure": figure}

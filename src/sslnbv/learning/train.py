@@ -106,7 +106,8 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
             "plants": list(train_plants), "label": ckpt["train_config"].get("label"),
             "iterations": int(ckpt.get("iteration", 0)),
             "annotations": int(ckpt.get("annotations", 0)), "checkpoint": str(path),
-            "wall_time_s": round(time.perf_counter() - t0, 2)}
+            # the run's own clock (it survives resumes), else this call's
+            "wall_time_s": round(float(ckpt.get("wall_time_s", time.perf_counter() - t0)), 2)}
 
 
 def provenance(scenario: Scenario, fold: int, plants: tuple[str, ...],
