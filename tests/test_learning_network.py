@@ -174,3 +174,33 @@ def test_precision_names():
     assert resolve_precision("auto", CPU) in ("fp32", "bf16")
     with pytest.raises(ValueError, match="fp32, bf16, auto"):
         resolve_precision("fp16", CPU)
+
+
+def test_a_trained_network_ranks_real_clouds_alike_in_bf16_and_fp32(make_cycle):
+    """The shipped s1-fold1 network on the toy plant's accumulated clouds: bf16 keeps the
+    ranking of the unvisited views (Spearman > 0.9 in every state, > 0.95 on average).
+    It does not keep every argmax: the trained network's best views are close, and bf16
+    moves predictions by several per cent of their spread."""
+    from dataclasses import replace
+
+    from scipy.stats import spearmanr
+
+    from sslnbv.learning.checkpoint import load_checkpoint, network_from_checkpoint
+
+    net = network_from_checkpoint(load_checkpoint("s1-fold1"), CPU).eval()
+    cfg, rng = net.cfg, np.random.default_rng(0)
+    rhos = []
+    for seed in range(3):
+        cycle = make_cycle(seed)
+        state = cycle.reset(int(rng.integers(33)))
+        for _ in range(4):
+            points = sample_points(state.accumulated, cfg.n_points, rng)
+            unvisited = ~state.visited
+            net.cfg = replace(cfg, precision="fp32")
+            p32 = predict_ig(net, points, state.visited, CPU)[unvisited]
+            net.cfg = replace(cfg, precision="bf16")
+            p16 = predict_ig(net, points, state.visited, CPU)[unvisited]
+            assert not np.array_equal(p16, p32)  # bf16 did run
+            rhos.append(spearmanr(p16, p32)[0])
+            state = cycle.step(int(rng.choice(np.flatnonzero(unvisited))))
+    assert min(rhos) > 0.9 and np.mean(rhos) > 0.95

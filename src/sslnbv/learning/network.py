@@ -285,8 +285,8 @@ class PCNBVNet(nn.Module):
     n_candidates : int
         M, the number of candidate views.
 
-    ``cfg.precision`` is resolved for the device of the input; predictions are fp32
-    either way.
+    ``cfg.precision`` is resolved for the device of the input; the output layer and the
+    predictions are fp32 either way.
     """
 
     def __init__(self, cfg: NetworkConfig, n_candidates: int) -> None:
@@ -309,7 +309,10 @@ class PCNBVNet(nn.Module):
             f2 = self.attention(f0, torch.cat([g0, view_state.unsqueeze(1).to(g0.dtype)],
                                               dim=-1))
             g1 = self.mlp1(f2).amax(dim=1)
-            return self.mlp2(g1).float()
+            hidden = self.mlp2[:-1](g1)
+        # The output layer in fp32: bf16 keeps 8 bits of mantissa, so bf16 outputs near
+        # 0.8 come in steps of 1/256 and close views would tie; this layer is tiny.
+        return self.mlp2[-1](hidden.float())
 
 
 def init_weights(net: M, generator: torch.Generator) -> M:
