@@ -11,7 +11,8 @@ from sslnbv.cli import command, emit_json
 from sslnbv.planners import planner_names
 from sslnbv.progress import console, progress_bar
 
-SCENARIO_HELP = "Scenario: s1, s2 or rw (paper section 2.2)."
+SCENARIO_HELP = ("Scenario: s1, s2 or rw (paper section 2.2); s1-99 or s1-297 (S1 with "
+                 "finer angles and heights, rings tilted up and down).")
 VIEWS_FILE_HELP = "Custom candidate set: one pose 'x y z qx qy qz qw' per line, or JSON."
 SENSOR_HELP = ("A robot instead of the simulator: module:factory or file.py:factory, "
                "factory(scenario) -> a driver with move_to(pose) and capture() "
@@ -30,6 +31,19 @@ def _scenario(name: str, views_file: Path | None):
 
 def _csv(text: str | None) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()] if text else []
+
+
+def _organ_weights(text: str | None) -> dict[str, float] | None:
+    """``fruit=5,flower=2`` -> ``{"fruit": 5.0, "flower": 2.0}`` (None: not given)."""
+    weights = {}
+    for item in _csv(text):
+        organ, _, value = item.partition("=")
+        try:
+            weights[organ.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"--organ-weights needs ORGAN=WEIGHT pairs, e.g. fruit=5,"
+                             f"flower=2; got {item!r}") from None
+    return weights or None
 
 
 def _validate(units: str | None = None, out_dir: Path | None = None,
@@ -198,6 +212,17 @@ def evaluate(
     allow_seen_plants: bool = typer.Option(False, help="Evaluate a checkpoint on plants it "
                                            "was trained on (refused otherwise)."),
     sensor: str | None = typer.Option(None, help=SENSOR_HELP),
+    move_cost: float = typer.Option(0.0, help="lambda per m: a planner that scores views "
+                                    "takes gain / best gain - lambda x camera path length "
+                                    "(0: the paper's choice)."),
+    stop_gain_ratio: float | None = typer.Option(None, help="End a cycle early when the "
+                                                 "best gain falls under this share of the "
+                                                 "first decision's (e.g. 0.2)."),
+    distance_budget: float | None = typer.Option(None, help="End a cycle rather than move "
+                                                 "the camera past this path length (m)."),
+    organ_weights: str | None = typer.Option(None, help="Weight captured points by organ "
+                                             "in the IG label, e.g. fruit=5 (others 1; "
+                                             "what ig-oracle maximises)."),
 ) -> None:
     """Reconstruction cycles with one planner over the K-fold test sets."""
     from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
@@ -207,7 +232,9 @@ def evaluate(
         checkpoint=checkpoint, folds=[int(f) for f in _csv(folds)] or None, reps=reps,
         plants=tuple(_csv(plants_)) or None, dataset=dataset, seed=seed,
         workers=workers or None, units=units, label=label,
-        allow_seen_plants=allow_seen_plants, sensor=sensor)
+        allow_seen_plants=allow_seen_plants, sensor=sensor, move_cost_per_m=move_cost,
+        stop_gain_ratio=stop_gain_ratio, distance_budget_m=distance_budget,
+        organ_weights=_organ_weights(organ_weights))
     summary = run_evaluation(_scenario(scenario, views_file), planner, out, config,
                              [Path(d) for d in _csv(compare)])
     if json_out:
@@ -261,13 +288,19 @@ def plot(
     names: str | None = typer.Option(None, help="A legend name per directory."),
     folds: str | None = typer.Option(None, help="Only these folds' cycles (paired dirs)."),
     title: str | None = typer.Option(None, help="Figure title."),
+    distance: bool = typer.Option(False, help="Beside R against views, R against the "
+                                  "distance the camera travelled."),
 ) -> None:
     """Plot several planners' reconstruction curves with CI bands in one figure (Fig. 7)."""
-    from sslnbv.evaluation.figures import plot_recon_curves
+    from sslnbv.evaluation.figures import plot_recon_and_distance, plot_recon_curves
 
     rows = _paired_rows(dirs, names, folds)
-    plot_recon_curves([{**r["summary"], "label": r["name"], "scenario": ""} for r in rows],
-                      out, title)
+    summaries = [{**r["summary"], **(r["travel"] or {}), "label": r["name"], "scenario": ""}
+                 for r in rows]
+    if distance and any(r["travel"] is None for r in rows):
+        raise ValueError("--distance needs runs.csv files with a distance_m column: "
+                         "evaluate again with this sslnbv")
+    (plot_recon_and_distance if distance else plot_recon_curves)(summaries, out, title)
     console.print(f"figure written to {out}")
 
 

@@ -8,14 +8,16 @@ modify it.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.metrics import ViewNovelty, count_scale, get_label, intersection_mask, share
+from sslnbv.geometry.path import path_lengths_m
 from sslnbv.geometry.pose import Pose
+from sslnbv.world.mesh import ORGANS
 from sslnbv.world.sources import ViewSource
 
 log = logging.getLogger(__name__)
@@ -23,11 +25,14 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Observation:
-    """One captured view: its candidate index, camera pose and cloud P^c."""
+    """One captured view: its candidate index, camera pose and cloud P^c, and the organ
+    (index into :data:`~sslnbv.world.mesh.ORGANS`) of each point where the source knows
+    them (a simulated segmentation, see :meth:`ReconstructionCycle.segmentation`)."""
 
     view: int
     pose: Pose
     points: np.ndarray
+    organ: np.ndarray | None = None
 
 
 @dataclass
@@ -51,6 +56,11 @@ class CycleState:
         R after each view (empty where the source has no ground truth).
     observations : list of Observation
         Every capture of the cycle, for planners that build their own map.
+    distance_m : list of float
+        Camera path length travelled after each view (:mod:`sslnbv.geometry.path`); 0.0
+        for the start view.
+    organ_recon_ratio : dict of str to list of float
+        R of each organ the ground truth holds (its points only), after each view.
     """
 
     accumulated: np.ndarray
@@ -60,6 +70,8 @@ class CycleState:
     label: list[float] = field(default_factory=list)
     recon_ratio: list[float] = field(default_factory=list)
     observations: list[Observation] = field(default_factory=list)
+    distance_m: list[float] = field(default_factory=list)
+    organ_recon_ratio: dict[str, list[float]] = field(default_factory=dict)
 
     @property
     def step(self) -> int:
@@ -76,10 +88,16 @@ class ReconstructionCycle:
     """A plant reconstruction cycle over a :class:`ViewSource`.
 
     ``label`` names the IG label (:data:`sslnbv.geometry.metrics.LABELS`) the cycle
-    measures for every view, besides the paper's Eq. 2 IG.
+    measures for every view, besides the paper's Eq. 2 IG. ``organ_weights`` (organ name
+    to weight, others 1) weights each point of a capture by its organ in that label,
+    where the source knows the organs (ours: a label that favours, say, the fruit).
+
+    A source may offer ``ground_truth_organs()``, the organ of each point of P^o: R is
+    then also measured per organ, and captures are segmented by it.
     """
 
-    def __init__(self, source: ViewSource, n_views: int, label: str = "share") -> None:
+    def __init__(self, source: ViewSource, n_views: int, label: str = "share",
+                 organ_weights: dict[str, float] | None = None) -> None:
         self.source = source
         self.n_views = n_views
         self.label = label
@@ -88,6 +106,13 @@ class ReconstructionCycle:
         gt = source.ground_truth()
         self.ground_truth = None if gt is None or len(gt) == 0 else gt
         self._gt_tree = None if self.ground_truth is None else cKDTree(self.ground_truth)
+        self.ground_truth_organs = _ground_truth_organs(source, self.ground_truth)
+        """(|P^o|,) organ index of each ground-truth point, or None where unknown."""
+        self._weights = organ_weight_table(organ_weights)
+        scenario = getattr(source, "scenario", None)
+        self.path_lengths_m = path_lengths_m(
+            source.candidates, scenario.axis_xy_m if scenario is not None else (0.0, 0.0))
+        """(M, M) camera path length between candidates (:mod:`sslnbv.geometry.path`)."""
         self.faults = 0
         """Capture faults so far (see :meth:`capture`)."""
         self._clear()
@@ -139,21 +164,29 @@ class ReconstructionCycle:
         self._clouds: dict[int, np.ndarray] = {}
         self._fresh: list[np.ndarray] = []  # P^n of each view in order: P^a = their union
         self._fresh_trees: dict[int, cKDTree] = {}
+        self._segments: dict[int, np.ndarray] = {}
+
+    def travel_m(self, view: int) -> float:
+        """Path length from the current view to ``view`` (0.0 before the start view)."""
+        history = self.state.history
+        return float(self.path_lengths_m[history[-1], view]) if history else 0.0
 
     def step(self, view: int) -> CycleState:
         """Move to ``view``: capture P^c (step 3), measure its IG by Eq. 2 (step 4), fuse it
-        into P^a and mark it in V (step 6), and update R."""
+        into P^a and mark it in V (step 6), and update R and the distance travelled."""
         self._check_view(view)
         novelty = self.novelty(view)
         fresh = novelty.cloud[novelty.new]
         s = self.state
+        s.distance_m.append((s.distance_m[-1] if s.distance_m else 0.0) + self.travel_m(view))
         s.ig.append(share(novelty))
-        s.label.append(self._label_fn(novelty))
+        s.label.append(self._label_of(novelty, view))
         s.accumulated = np.vstack([s.accumulated, fresh])
         self._fresh.append(fresh)
         s.visited[view] = True
         s.history.append(view)
-        s.observations.append(Observation(view, self.candidates[view], novelty.cloud))
+        s.observations.append(Observation(view, self.candidates[view], novelty.cloud,
+                                          self.segmentation(view)))
         self._acc_tree = None  # P^a changed: rebuild lazily
         del self._novel[view]
         if len(fresh):
@@ -163,7 +196,29 @@ class ReconstructionCycle:
             # ^ R only grows through P^n: points of P^c already in P^a add no coverage.
         if self._covered is not None:
             s.recon_ratio.append(float(self._covered.mean()))
+            self._record_organ_ratios()
         return s
+
+    def _record_organ_ratios(self) -> None:
+        if self.ground_truth_organs is None or self._covered is None:
+            return
+        for k, organ in enumerate(ORGANS):
+            mine = self.ground_truth_organs == k
+            if mine.any():
+                self.state.organ_recon_ratio.setdefault(organ, []).append(
+                    float(self._covered[mine].mean()))
+
+    def segmentation(self, view: int) -> np.ndarray | None:
+        """Organ of each point of P^c at ``view``, or None where the ground truth carries
+        no organs: that of its nearest P^o point, a perfect segmentation simulated."""
+        if self.ground_truth_organs is None or self._gt_tree is None:
+            return None
+        if view not in self._segments:
+            cloud = self.capture(view)
+            nearest = (self._gt_tree.query(cloud, k=1)[1] if len(cloud)
+                       else np.zeros(0, dtype=int))
+            self._segments[view] = self.ground_truth_organs[nearest]
+        return self._segments[view]
 
     def novel_mask(self, view: int) -> np.ndarray:
         """Which points of P^c at ``view`` are new against the current P^a (Eq. 2).
@@ -225,13 +280,22 @@ class ReconstructionCycle:
         return ViewNovelty(self.capture(view), self.novel_mask(view),
                            len(self.state.accumulated), self._count_scale)
 
+    def _label_of(self, novelty: ViewNovelty, view: int) -> float:
+        """The cycle's label of ``view``'s ``novelty``, its points weighted by organ where
+        the cycle has ``organ_weights`` and the capture a segmentation (Eq. 2's ``ig``
+        never is)."""
+        organs = None if self._weights is None else self.segmentation(view)
+        if organs is not None and self._weights is not None:
+            novelty = replace(novelty, weights=self._weights[organs])
+        return self._label_fn(novelty)
+
     def candidate_ig(self, view: int) -> float:
         """True Eq. (2) IG of ``view`` against the current P^a (captures, does not fuse)."""
         return share(self.novelty(view))
 
     def candidate_label(self, view: int) -> float:
         """True value of the cycle's label at ``view`` (captures, does not fuse)."""
-        return self._label_fn(self.novelty(view))
+        return self._label_of(self.novelty(view), view)
 
     def earlier_labels(self, view: int) -> list[float]:
         """The label of the capture at visited ``view`` against P^a as it was after each
@@ -248,8 +312,8 @@ class ReconstructionCycle:
         for k in range(position):
             near |= self._near_fresh(cloud, k)
             n_accumulated += len(self._fresh[k])
-            labels.append(self._label_fn(ViewNovelty(cloud, ~near, n_accumulated,
-                                                     self._count_scale)))
+            labels.append(self._label_of(ViewNovelty(cloud, ~near, n_accumulated,
+                                                     self._count_scale), view))
         return labels
 
     def _near_fresh(self, cloud: np.ndarray, k: int) -> np.ndarray:
@@ -291,3 +355,36 @@ class ReconstructionCycle:
             raise ValueError(f"view {view} out of range: {self.n_candidates} candidates")
         if self.state.visited[view]:
             raise ValueError(f"view {view} was already visited in this cycle")
+
+
+def organ_weight_table(weights: dict[str, float] | None) -> np.ndarray | None:
+    """(len(ORGANS),) weight of each organ index (1 where ``weights`` names none), or None.
+
+    Raises
+    ------
+    ValueError
+        For an organ name that is not one of :data:`~sslnbv.world.mesh.ORGANS` or a
+        negative weight.
+    """
+    if not weights:
+        return None
+    unknown = sorted(set(weights) - set(ORGANS))
+    if unknown:
+        raise ValueError(f"unknown organ {', '.join(unknown)}; organs: {', '.join(ORGANS)}")
+    if min(weights.values()) < 0:
+        raise ValueError(f"organ weights must be >= 0, got {weights}")
+    return np.array([float(weights.get(organ, 1.0)) for organ in ORGANS])
+
+
+def _ground_truth_organs(source: ViewSource, ground_truth: np.ndarray | None
+                         ) -> np.ndarray | None:
+    """The source's ``ground_truth_organs()`` where it has one that fits P^o, else None."""
+    get = getattr(source, "ground_truth_organs", None)
+    organs = None if get is None or ground_truth is None else get()
+    if organs is None or ground_truth is None:
+        return None
+    organs = np.asarray(organs, dtype=np.intp)
+    if organs.shape != (len(ground_truth),):
+        raise ValueError(f"ground_truth_organs() gives {organs.shape} labels for "
+                         f"{len(ground_truth)} ground-truth points")
+    return organs

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sslnbv.env.cycle import ReconstructionCycle
+from sslnbv.env.cycle import ReconstructionCycle, organ_weight_table
 from sslnbv.geometry.metrics import get_label
-from sslnbv.world.ground_truth import ground_truth_cloud
+from sslnbv.world.ground_truth import ground_truth_cloud, ground_truth_organs
 from sslnbv.world.mesh import PlantMesh
 from sslnbv.world.plants import plant_label
 from sslnbv.world.robot import Sensor, SensorSource, load_sensor
@@ -32,7 +32,9 @@ class CycleFactory:
     new random plant and pose for every cycle). With ``dataset`` set, views are replayed
     from pre-collected captures instead of being simulated; with ``sensor`` set (a driver
     of :mod:`sslnbv.world.robot` or its ``module:factory`` spec) they are captured by it.
-    ``label`` is the IG label its cycles measure (:data:`sslnbv.geometry.metrics.LABELS`).
+    ``label`` is the IG label its cycles measure (:data:`sslnbv.geometry.metrics.LABELS`),
+    ``organ_weights`` how it weights a point by organ
+    (:class:`~sslnbv.env.cycle.ReconstructionCycle`).
     """
 
     scenario: Scenario
@@ -41,13 +43,16 @@ class CycleFactory:
     units: str | None = None
     label: str = "share"
     sensor: Sensor | str | None = None
+    organ_weights: dict[str, float] | None = None
     _meshes: dict[str, PlantMesh] = field(default_factory=dict, repr=False)
-    _ground_truths: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    _ground_truths: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict,
+                                                                     repr=False)
 
     def __post_init__(self) -> None:
         if not self.plants:
             raise ValueError("a cycle factory needs at least one plant")
         get_label(self.label)  # an unknown label fails here, before any plant is built
+        organ_weight_table(self.organ_weights)  # and so does an unknown organ
         if isinstance(self.sensor, str):
             self.sensor = load_sensor(self.sensor, self.scenario)
 
@@ -62,25 +67,25 @@ class CycleFactory:
         """A cycle of ``plant`` at ``placement`` (a :class:`Placement`): simulated, or on
         the sensor where one is plugged in."""
         return ReconstructionCycle(self.source(plant, placement, rng), self.scenario.n_views,
-                                   self.label)
+                                   self.label, self.organ_weights)
 
     def source(self, plant: str, placement, rng: np.random.Generator) -> ViewSource:
         if self.sensor is not None:
             assert not isinstance(self.sensor, str)  # loaded in __post_init__
             return SensorSource(self.sensor, self.scenario, plant=plant, placement=placement)
         mesh = self.mesh(plant)
-        gt = None
-        if not self.scenario.ground_truth_from_views:
-            if plant not in self._ground_truths:
-                self._ground_truths[plant] = ground_truth_cloud(
-                    mesh, self.scenario.processing.voxel_size_m)
-            gt = self._ground_truths[plant]
-        return SimulatedSource(mesh, self.scenario, placement, rng, gt)
+        if self.scenario.ground_truth_from_views:
+            return SimulatedSource(mesh, self.scenario, placement, rng)
+        if plant not in self._ground_truths:
+            voxel_m = self.scenario.processing.voxel_size_m
+            gt = ground_truth_cloud(mesh, voxel_m)
+            self._ground_truths[plant] = (gt, ground_truth_organs(mesh, gt, voxel_m))
+        return SimulatedSource(mesh, self.scenario, placement, rng, *self._ground_truths[plant])
 
     def replay(self, plant: str, placement: str) -> ReconstructionCycle:
         assert self.dataset is not None
         source = DatasetSource(self.dataset, plant, placement, self.scenario)
-        return ReconstructionCycle(source, self.scenario.n_views, self.label)
+        return ReconstructionCycle(source, self.scenario.n_views, self.label, self.organ_weights)
 
     def mesh(self, plant: str) -> PlantMesh:
         if plant not in self._meshes:

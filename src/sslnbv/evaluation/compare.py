@@ -13,22 +13,30 @@ import numpy as np
 
 from sslnbv.evaluation.crossval import load_summaries
 from sslnbv.evaluation.harness import read_runs_csv
-from sslnbv.evaluation.stats import paired_comparison, summarize, views_to_text
+from sslnbv.evaluation.stats import (
+    pad_curves,
+    paired_comparison,
+    paired_test,
+    summarize,
+    views_to_text,
+)
 
 REPORT_VIEWS = (2, 4, 6, 10)
 """Views at which a table reads R."""
 
 
-def paired_curves(dirs: list[Path], folds: list[int] | None = None) -> list[np.ndarray]:
-    """The (cycles, views) R curves of each result directory, rows in one episode order;
-    ``folds``: only those folds' cycles.
+def paired_curves(dirs: list[Path], folds: list[int] | None = None,
+                  column: str = "recon_ratio") -> list[np.ndarray]:
+    """The (cycles, views) curves of a ``runs.csv`` column (default R) of each result
+    directory, rows in one episode order; ``folds``: only those folds' cycles. Cycles
+    that stopped early are held at their last value to the longest cycle's views.
 
     Raises
     ------
     ValueError
         If the directories did not run the same episodes (of ``folds``).
     """
-    runs = [{k: c for k, c in read_runs_csv(Path(d) / "runs.csv").items()
+    runs = [{k: c for k, c in read_runs_csv(Path(d) / "runs.csv", column).items()
              if folds is None or k[0] in folds} for d in dirs]
     keys = sorted(runs[0])
     if not keys:
@@ -37,7 +45,26 @@ def paired_curves(dirs: list[Path], folds: list[int] | None = None) -> list[np.n
         if sorted(r) != keys:
             raise ValueError(f"{d} ran other cycles than {dirs[0]}: compare results of one "
                              f"scenario, folds, reps and seed")
-    return [np.array([r[k] for k in keys]) for r in runs]
+    n = max(len(c) for r in runs for c in r.values())
+    return [pad_curves([r[k] for k in keys], n) for r in runs]
+
+
+def travel(dirs: list[Path], folds: list[int] | None = None, against: int = 0
+           ) -> list[dict] | None:
+    """Each directory's mean views used and distance travelled (m) per cycle, the mean
+    distance after each view, and the p-value of its distances paired with
+    ``dirs[against]``'s (:func:`paired_test`); None where a ``runs.csv`` predates the
+    ``distance_m`` column."""
+    try:
+        curves = paired_curves(dirs, folds, "distance_m")
+    except ValueError:
+        return None
+    views = [np.array([len(c) for k, c in sorted(read_runs_csv(Path(d) / "runs.csv").items())
+                       if folds is None or k[0] in folds]) for d in dirs]
+    return [{"views_used": float(v.mean()), "distance_m": float(d[:, -1].mean()),
+             "distance_m_mean_per_view": d.mean(axis=0).tolist(),
+             "p_distance": paired_test(curves[against][:, -1], d[:, -1])}
+            for v, d in zip(views, curves, strict=True)]
 
 
 def comparison_rows(dirs: list[Path], names: list[str] | None = None,
@@ -47,9 +74,11 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
     half-width and p)."""
     curves = paired_curves(dirs, folds)
     names = names or [s.get("label") or s["planner"] for s in load_summaries(dirs)]
+    found = travel(dirs, folds, against)
+    moves: list[dict | None] = [None] * len(dirs) if found is None else list(found)
     rows = []
-    for name, c in zip(names, curves, strict=True):
-        rows.append({"name": name, "summary": summarize(c, np.zeros(0)),
+    for name, c, move in zip(names, curves, moves, strict=True):
+        rows.append({"name": name, "summary": summarize(c, np.zeros(0)), "travel": move,
                      "paired": None if c is curves[against]
                      else paired_comparison(curves[against], c)})
     return rows
@@ -59,16 +88,20 @@ def comparison_markdown(rows: list[dict], against_name: str) -> str:
     """A markdown table of :func:`comparison_rows` (differences: ``against`` minus row)."""
     views = "/".join(str(v) for v in REPORT_VIEWS)
     lines = [f"| planner | R after {views} views | views to 0.8 / 0.9 | AUC | "
-             f"{against_name} - planner: AUC (95 % CI), p | R(final), p |",
-             "|---|---|---|---|---|---|"]
+             f"{against_name} - planner: AUC (95 % CI), p | R(final), p | views used, "
+             "distance (m), p |",
+             "|---|---|---|---|---|---|---|"]
     for row in rows:
-        s, p = row["summary"], row["paired"]
+        s, p, move = row["summary"], row["paired"], row.get("travel")
         r = s["recon_ratio_mean"]
         at = " / ".join(f"{r[v - 1]:.3f}" for v in REPORT_VIEWS if v <= len(r))
         diff = ("(reference)", "") if p is None else (
             f"{p['d_auc']:+.3f} ± {p['d_auc_ci95']:.3f}, p = {p['p_auc']:.2g}",
             f"{p['d_final']:+.3f}, p = {p['p_final']:.2g}")
+        used = "-" if move is None else f"{move['views_used']:.1f}, {move['distance_m']:.2f}" + (
+            "" if p is None else f", p = {move['p_distance']:.2g}")
         lines.append(f"| {row['name']} | {at} | {views_to_text(s, 0.8)} / "
-                     f"{views_to_text(s, 0.9)} | {s['auc']:.3f} | {diff[0]} | {diff[1]} |")
+                     f"{views_to_text(s, 0.9)} | {s['auc']:.3f} | {diff[0]} | {diff[1]} | "
+                     f"{used} |")
     return "\n".join(lines) + "\n\nDifferences are paired over the same cycles; p: two-sided " \
         "paired t-test.\n"

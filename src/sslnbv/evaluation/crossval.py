@@ -10,7 +10,13 @@ from pathlib import Path
 from typing import Any
 
 from sslnbv.env.factory import CycleFactory
-from sslnbv.evaluation.harness import CycleRecord, plan_episodes, run_episodes, write_results
+from sslnbv.evaluation.harness import (
+    CycleRecord,
+    StopRule,
+    plan_episodes,
+    run_episodes,
+    write_results,
+)
 from sslnbv.learning.checkpoint import checkpoint_label, load_checkpoint
 from sslnbv.planners.base import check_planner
 from sslnbv.world.dataset import read_dataset_meta
@@ -39,6 +45,9 @@ class EvalConfig:
     ``module:factory`` (:mod:`sslnbv.world.robot`) capturing the views, in one process.
     A checkpoint trained on one of its fold's test plants is refused unless
     ``allow_seen_plants`` (a deliberate check on training plants).
+
+    The last four fields go beyond the paper's protocol (its section 4.2): their defaults
+    are the paper's (no movement cost, n views a cycle, every point counted alike).
     """
 
     checkpoint: Path | None = None
@@ -66,6 +75,21 @@ class EvalConfig:
     device: str | None = None
     """Torch device of a planner that takes one (the learned ones, Voxel-NBV's); default
     the planner's own choice (a CUDA GPU where there is one)."""
+    move_cost_per_m: float = 0.0
+    """lambda: a scoring planner's utility is its gain (over the best one) minus lambda x
+    the camera's path length in m (:func:`~sslnbv.planners.base.movement_utility`)."""
+    stop_gain_ratio: float | None = None
+    """End a cycle when the best gain falls under this share of its first decision's
+    (:class:`~sslnbv.evaluation.harness.StopRule`)."""
+    distance_budget_m: float | None = None
+    """End a cycle rather than move the camera past this path length."""
+    organ_weights: dict[str, float] | None = None
+    """Weight of a captured point in the IG label by its organ, e.g. ``{"fruit": 5}``
+    (others 1): what ``ig-oracle`` maximises (and the ``label`` column measures)."""
+
+    @property
+    def stop(self) -> StopRule:
+        return StopRule(self.stop_gain_ratio, self.distance_budget_m)
 
 
 def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
@@ -96,8 +120,9 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
     if label is None:
         label = (checkpoint_label(_fold_checkpoint(config, next(iter(sets))))
                  if config.checkpoint else "share")
+    stop = config.stop  # bad values fail here, before any work
     factory = CycleFactory(scenario, all_plants, dataset=config.dataset, units=config.units,
-                           label=label, sensor=config.sensor)
+                           label=label, sensor=config.sensor, organ_weights=config.organ_weights)
     factory.check_plants()
     episodes = plan_episodes(scenario, sets, config.reps, config.seed, config.dataset)
     t0 = time.perf_counter()
@@ -108,13 +133,18 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
                                       if config.checkpoint else {})
             if config.device is not None:
                 kwargs["device"] = config.device
+            kwargs["move_cost_per_m"] = config.move_cost_per_m
             group = [e for e in episodes if e.fold == fold]
             records += run_episodes(factory, planner, group, kwargs, config.workers,
-                                    progress or bar)
+                                    progress or bar, stop)
     extra = {"folds": list(sets), "test_plants": [list(s) for s in sets.values()],
              "wall_time_s": round(time.perf_counter() - t0, 2), "seed": config.seed,
              "checkpoint": str(config.checkpoint) if config.checkpoint else None,
-             "ig_label": label, "dataset": str(config.dataset) if config.dataset else None}
+             "ig_label": label, "dataset": str(config.dataset) if config.dataset else None,
+             "move_cost_per_m": config.move_cost_per_m,
+             "stop_gain_ratio": config.stop_gain_ratio,
+             "distance_budget_m": config.distance_budget_m,
+             "organ_weights": config.organ_weights}
     summary = write_results(Path(out_dir), records, scenario.name, planner, extra)
     if compare:
         from sslnbv.evaluation.figures import plot_recon_curves

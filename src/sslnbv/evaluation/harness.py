@@ -21,7 +21,7 @@ import numpy as np
 
 from sslnbv.env.cycle import CycleState, ReconstructionCycle
 from sslnbv.env.factory import CycleFactory, dataset_placements
-from sslnbv.evaluation.stats import summarize
+from sslnbv.evaluation.stats import pad_curves, summarize
 from sslnbv.planners.base import (
     Planner,
     PlannerFactory,
@@ -29,6 +29,7 @@ from sslnbv.planners.base import (
     planner_factory,
     register_planner,
 )
+from sslnbv.world.mesh import ORGANS
 from sslnbv.world.scenarios import Placement, Scenario
 
 
@@ -57,6 +58,53 @@ class CycleRecord:
     plan_time_s: list[float] = field(default_factory=list)
     label: list[float] = field(default_factory=list)
     """The cycle's IG label of each view (equal to ``ig`` for Eq. 2's share)."""
+    distance_m: list[float] = field(default_factory=list)
+    """Camera path length travelled after each view (0.0 at the start view)."""
+    organ_recon_ratio: dict[str, list[float]] = field(default_factory=dict)
+    """R of each organ of the plant after each view (where the plant's organs are known)."""
+    n_views: int = 0
+    """The views the cycle could take (n); more than ``len(views)`` where it stopped."""
+
+
+@dataclass(frozen=True)
+class StopRule:
+    """When a cycle may end before its n views (ours; the paper's cycles always take n,
+    and its section 4.2 names knowing when to stop as open). Both rules are off by
+    default: the paper's fixed-n protocol."""
+
+    gain_ratio: float | None = None
+    """Stop when the planner's best gain among the unvisited views falls under this share
+    of its best gain at the cycle's first decision: a unit-free threshold on a predicted
+    (learned), estimated (Voxel-NBV) or true (oracles) gain. No effect on a planner that
+    does not score views."""
+    distance_budget_m: float | None = None
+    """Stop rather than make a move that takes the camera's path past this length."""
+
+    def __post_init__(self) -> None:
+        for name in ("gain_ratio", "distance_budget_m"):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
+
+    def stops(self, cycle: ReconstructionCycle, view: int, best: float | None,
+              first_best: float | None) -> bool:
+        """Whether the cycle ends instead of moving to ``view``, the planner's choice;
+        ``best`` is its best gain now, ``first_best`` at the first decision."""
+        if (self.gain_ratio is not None and best is not None and first_best is not None
+                and best < self.gain_ratio * first_best):
+            return True
+        if self.distance_budget_m is None:
+            return False
+        return cycle.state.distance_m[-1] + cycle.travel_m(view) > self.distance_budget_m
+
+
+def best_gain(planner: Planner) -> float | None:
+    """The planner's best score of an unvisited view at its latest ``select``, or None for
+    a planner that does not score views."""
+    gains = planner.last_gains
+    if gains is None or np.all(np.isnan(gains)):
+        return None
+    return float(np.nanmax(gains))
 
 
 def plan_episodes(scenario: Scenario, folds: dict[int, tuple[str, ...]], reps: int, seed: int,
@@ -93,28 +141,37 @@ def start_episode(factory: CycleFactory, episode: Episode,
     return cycle, cycle.reset(planner.start_view(episode.start_view))
 
 
-def run_episode(factory: CycleFactory, episode: Episode, planner: Planner) -> CycleRecord:
-    """Start view, then n - 1 planner choices; R and planning time after every view."""
+def run_episode(factory: CycleFactory, episode: Episode, planner: Planner,
+                stop: StopRule | None = None) -> CycleRecord:
+    """Start view, then n - 1 planner choices, or fewer where ``stop`` ends the cycle;
+    R, distance travelled and planning time after every view."""
     cycle, state = start_episode(factory, episode, planner)
-    record = CycleRecord(episode)
+    record = CycleRecord(episode, n_views=cycle.n_views)
+    first_best: float | None = None
     while not cycle.done:
         t0 = time.perf_counter()
         view = planner.select(state)
-        record.plan_time_s.append(time.perf_counter() - t0)
+        elapsed = time.perf_counter() - t0
+        best = best_gain(planner)
+        first_best = best if first_best is None else first_best
+        if stop is not None and stop.stops(cycle, view, best, first_best):
+            break
+        record.plan_time_s.append(elapsed)
         state = cycle.step(view)
     record.views, record.ig, record.label = list(state.history), list(state.ig), list(state.label)
-    record.recon_ratio = list(state.recon_ratio)
+    record.recon_ratio, record.distance_m = list(state.recon_ratio), list(state.distance_m)
+    record.organ_recon_ratio = {k: list(v) for k, v in state.organ_recon_ratio.items()}
     return record
 
 
 # -- parallel execution: one factory and planner per worker process ----------------------
 MIN_EPISODES_PER_POOL = 8
 """Fewer episodes run in this process: starting workers (imports, plants) costs ~10 s."""
-_WORKER: tuple[CycleFactory, Planner] | None = None
+_WORKER: tuple[CycleFactory, Planner, StopRule | None] | None = None
 
 
 def _init_worker(factory: CycleFactory, planner_name: str, planner: PlannerFactory,
-                 planner_kwargs: dict) -> None:
+                 planner_kwargs: dict, stop: StopRule | None) -> None:
     """``planner`` comes pickled by reference, so a planner registered at run time (by a
     script or a test module) is registered in the worker too."""
     global _WORKER
@@ -125,19 +182,23 @@ def _init_worker(factory: CycleFactory, planner_name: str, planner: PlannerFacto
     except ImportError:
         pass
     register_planner(planner_name)(planner)
-    _WORKER = (factory, make_planner(planner_name, **planner_kwargs))
+    _WORKER = (factory, make_planner(planner_name, **planner_kwargs), stop)
 
 
 def _run_in_worker(episode: Episode) -> CycleRecord:
     assert _WORKER is not None
-    return run_episode(_WORKER[0], episode, _WORKER[1])
+    factory, planner, stop = _WORKER
+    return run_episode(factory, episode, planner, stop)
 
 
 def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episode],
                  planner_kwargs: dict | None = None, workers: int | None = None,
-                 progress: Callable[[], None] | None = None) -> list[CycleRecord]:
+                 progress: Callable[[], None] | None = None,
+                 stop: StopRule | None = None) -> list[CycleRecord]:
     """Run ``episodes`` with a planner, over ``workers`` processes (default: all cores);
-    ``progress()`` is called after each episode.
+    ``progress()`` is called after each episode, ``stop`` may end cycles early.
+    ``planner_kwargs`` go to :func:`~sslnbv.planners.base.make_planner`
+    (``move_cost_per_m`` included).
 
     Results come back in episode order whatever the number of workers.
     """
@@ -147,9 +208,9 @@ def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episod
         workers = 1  # one robot
     planner = make_planner(planner_name, **kwargs)  # here: bad names and paths fail clearly
     if workers == 1 or len(episodes) < MIN_EPISODES_PER_POOL:
-        return [_done(run_episode(factory, e, planner), progress) for e in episodes]
+        return [_done(run_episode(factory, e, planner, stop), progress) for e in episodes]
     ctx = get_context("spawn")  # fork is unsafe with torch / Open3D threads
-    init = (factory, planner_name, planner_factory(planner_name), kwargs)
+    init = (factory, planner_name, planner_factory(planner_name), kwargs, stop)
     with ProcessPoolExecutor(workers, ctx, _init_worker, init) as ex:
         return [_done(r, progress) for r in ex.map(_run_in_worker, episodes, chunksize=1)]
 
@@ -162,20 +223,39 @@ def _done(record: CycleRecord, progress: Callable[[], None] | None) -> CycleReco
 
 # -- results ------------------------------------------------------------------------------
 def summary_of(records: list[CycleRecord], scenario: str, planner: str) -> dict:
-    recon = np.array([r.recon_ratio for r in records])
+    """The ``summary.json`` figures of ``records``. A cycle that stopped early is held at
+    its last R and distance up to n views (:func:`~sslnbv.evaluation.stats.pad_curves`)."""
+    n = max((max(r.n_views, len(r.recon_ratio)) for r in records), default=0)
+    recon = pad_curves([r.recon_ratio for r in records], n)
     times = np.concatenate([r.plan_time_s for r in records]) if records else np.zeros(0)
     per_fold = {}
     for k in sorted({r.episode.fold for r in records}):
-        fold_recon = np.array([r.recon_ratio for r in records if r.episode.fold == k])
+        fold_recon = pad_curves([r.recon_ratio for r in records if r.episode.fold == k], n)
         per_fold[str(k)] = summarize(fold_recon, np.zeros(0))["recon_ratio_mean"]
+    distance = pad_curves([r.distance_m for r in records], n)
     return {"scenario": scenario, "planner": planner, **summarize(recon, times),
-            "recon_ratio_mean_per_fold": per_fold}
+            "recon_ratio_mean_per_fold": per_fold,
+            "views_used_mean": round(float(np.mean([len(r.views) for r in records])), 4),
+            "distance_m_mean": round(float(distance[:, -1].mean()), 6),
+            "distance_m_mean_per_view": distance.mean(axis=0).round(6).tolist(),
+            "organ_final_recon_ratio": organ_final_ratios(records)}
+
+
+def organ_final_ratios(records: list[CycleRecord]) -> dict[str, dict[str, float]]:
+    """Per organ: the mean final R over the cycles whose plant has it, and their number."""
+    out = {}
+    for organ in ORGANS:
+        final = [r.organ_recon_ratio[organ][-1] for r in records if r.organ_recon_ratio.get(organ)]
+        if final:
+            out[organ] = {"mean": round(float(np.mean(final)), 6), "cycles": len(final)}
+    return out
 
 
 def write_results(out_dir: Path, records: list[CycleRecord], scenario: str, planner: str,
                   extra: dict | None = None) -> dict:
-    """Write ``summary.json``, ``runs.csv`` and ``recon_ratio.png`` (docs/dataset-format.md)."""
-    from sslnbv.evaluation.figures import plot_recon_curves
+    """Write ``summary.json``, ``runs.csv``, ``recon_ratio.png`` (docs/dataset-format.md)
+    and ``recon_distance.png`` (R against views and against distance travelled)."""
+    from sslnbv.evaluation.figures import plot_recon_and_distance, plot_recon_curves
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -183,11 +263,15 @@ def write_results(out_dir: Path, records: list[CycleRecord], scenario: str, plan
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     write_runs_csv(out_dir / "runs.csv", records)
     plot_recon_curves([summary], out_dir / "recon_ratio.png")
+    plot_recon_and_distance([summary], out_dir / "recon_distance.png")
     return summary
 
 
 RUN_COLUMNS = ("fold", "rep", "plant", "placement", "start_view", "step", "view", "ig",
-               "label", "recon_ratio", "plan_time_s")
+               "label", "recon_ratio", "plan_time_s", "distance_m",
+               *(f"recon_ratio_{organ}" for organ in ORGANS))
+"""``runs.csv``'s columns; ``recon_ratio_<organ>`` is empty where the plant has no such
+organ or its organs are unknown."""
 
 
 def write_runs_csv(path: Path, records: Iterable[CycleRecord]) -> None:
@@ -200,16 +284,25 @@ def write_runs_csv(path: Path, records: Iterable[CycleRecord]) -> None:
             place = e.placement if isinstance(e.placement, str) else e.placement.label()
             times = [0.0, *r.plan_time_s]  # the start view is not planned
             for i, view in enumerate(r.views):
+                organs = [_cell(r.organ_recon_ratio.get(o), i) for o in ORGANS]
                 w.writerow([e.fold, e.rep, e.plant, place, e.start_view, i + 1, view,
                             f"{r.ig[i]:.6f}", f"{r.label[i]:.6f}", f"{r.recon_ratio[i]:.6f}",
-                            f"{times[i]:.6f}"])
+                            f"{times[i]:.6f}", _cell(r.distance_m, i), *organs])
 
 
-def read_runs_csv(path: Path) -> dict[tuple[int, int], list[float]]:
-    """R curves of a ``runs.csv`` keyed by (fold, rep), for paired comparisons."""
+def _cell(values: list[float] | None, i: int) -> str:
+    return f"{values[i]:.6f}" if values and i < len(values) else ""
+
+
+def read_runs_csv(path: Path, column: str = "recon_ratio") -> dict[tuple[int, int], list[float]]:
+    """Curves of one ``runs.csv`` column (default R) keyed by (fold, rep), for paired
+    comparisons; a cycle that stopped early gives a shorter curve."""
     curves: dict[tuple[int, int], list[float]] = {}
     with open(path) as f:
         for row in csv.DictReader(f):
+            if column not in row:
+                raise ValueError(f"{path} has no column {column!r} (written by an older "
+                                 f"sslnbv?)")
             curves.setdefault((int(row["fold"]), int(row["rep"])), []).append(
-                float(row["recon_ratio"]))
+                float(row[column] or "nan"))
     return curves

@@ -77,6 +77,25 @@ def paired_comparison(recon_a: np.ndarray, recon_b: np.ndarray) -> dict:
     return out
 
 
+def pad_curves(curves: list[list[float]], n: int | None = None) -> np.ndarray:
+    """(runs, n) array of per-view curves that may end early (a cycle that stopped), each
+    held at its last value to ``n`` views (default the longest): R and the distance
+    travelled stay where the scan stopped.
+
+    Raises
+    ------
+    ValueError
+        For an empty curve or one longer than ``n``.
+    """
+    n = max((len(c) for c in curves), default=0) if n is None else n
+    out = np.empty((len(curves), n))
+    for i, c in enumerate(curves):
+        if not 0 < len(c) <= n:
+            raise ValueError(f"curve {i} has {len(c)} values, expected 1 to {n}")
+        out[i, :len(c)], out[i, len(c):] = c, c[-1]
+    return out
+
+
 def summarize(recon: np.ndarray, plan_times_s: np.ndarray) -> dict:
     """The summary.json figures of one planner (docs/dataset-format.md).
 

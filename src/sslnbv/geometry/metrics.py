@@ -123,17 +123,31 @@ class ViewNovelty:
         |P^a_t|.
     count_scale : float
         Unit of the count labels (:func:`count_scale`).
+    weights : (n,) float or None
+        Weight of each point of ``cloud`` (ours: by organ, see
+        :class:`~sslnbv.env.cycle.ReconstructionCycle`); None: every point counts 1.
     """
 
     cloud: np.ndarray
     new: np.ndarray
     n_accumulated: int
     count_scale: float
+    weights: np.ndarray | None = None
 
     @property
     def n_new(self) -> int:
         """|P^n_{t+1}|."""
         return int(np.count_nonzero(self.new))
+
+    @property
+    def new_weight(self) -> float:
+        """The weighted |P^n_{t+1}|: the sum of its points' weights (|P^n| unweighted)."""
+        return float(self.n_new if self.weights is None else self.weights[self.new].sum())
+
+    @property
+    def total_weight(self) -> float:
+        """The weighted |P^c_{t+1}| (|P^c| unweighted)."""
+        return float(len(self.new) if self.weights is None else self.weights.sum())
 
 
 Label: TypeAlias = Callable[[ViewNovelty], float]
@@ -160,27 +174,29 @@ def get_label(name: str) -> Label:
 
 @register_label("share")
 def share(v: ViewNovelty) -> float:
-    """The paper's IG, Eq. (2): ``|P^n| / |P^c|``; 0 for an empty view."""
-    return v.n_new / len(v.new) if len(v.new) else 0.0
+    """The paper's IG, Eq. (2): ``|P^n| / |P^c|``; 0 for an empty view. Like every label
+    here, counts a point by its weight where the points are weighted."""
+    total = v.total_weight
+    return v.new_weight / total if total > 0 else 0.0
 
 
 @register_label("count")
 def count(v: ViewNovelty) -> float:
     """New points in count-scale units, ``|P^n| / count_scale``: rewards seeing much new
     surface, where the share rewards a view that sees little, all of it new."""
-    return v.n_new / v.count_scale
+    return v.new_weight / v.count_scale
 
 
 @register_label("log_count")
 def log_count(v: ViewNovelty) -> float:
     """``log(1 + |P^n|) / log(1 + count_scale)``, in [0, ~1]: ranks views as ``count`` does
     but keeps late-cycle gains (tens to hundreds of points) apart in squared error."""
-    return math.log1p(v.n_new) / math.log1p(v.count_scale)
+    return math.log1p(v.new_weight) / math.log1p(v.count_scale)
 
 
 @register_label("growth")
 def growth(v: ViewNovelty) -> float:
     """``|P^n| / |P^a_{t+1}|``, the share of the fused cloud the view adds: ranks views as
     ``count`` does at a given step and needs no scale."""
-    total = v.n_accumulated + v.n_new
-    return v.n_new / total if total else 0.0
+    total = v.n_accumulated + v.new_weight
+    return v.new_weight / total if total else 0.0

@@ -19,7 +19,6 @@ import torch
 
 from sslnbv.env import CycleState, ReconstructionCycle
 from sslnbv.learning.checkpoint import load_checkpoint, network_from_checkpoint
-from sslnbv.learning.exploration import argmax_unvisited
 from sslnbv.learning.network import pick_device, predict_ig, sample_points
 from sslnbv.planners.base import Planner
 
@@ -49,8 +48,6 @@ class LearnedPlanner(Planner):
         self.net = network_from_checkpoint(ckpt, self.device).eval()
         self.predict_times_s: list[float] = []
         """Wall time of every IG prediction (all M views at once), section 2.3.1."""
-        self.last_gains: np.ndarray | None = None
-        """The latest prediction: what the latest ``select`` chose from."""
 
     def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
         if cycle.n_candidates != self.net.n_candidates:
@@ -65,8 +62,7 @@ class LearnedPlanner(Planner):
         start = time.perf_counter()
         ig = predict_ig(self.net, points, state.visited, self.device)
         self.predict_times_s.append(time.perf_counter() - start)
-        self.last_gains = ig
         return ig
 
     def select(self, state: CycleState) -> int:
-        return argmax_unvisited(self.predict(state), state.visited)
+        return self.choose(state, self.predict(state))

@@ -34,9 +34,21 @@ ENTRY_POINT_GROUP = "sslnbv.planners"
 
 
 class Planner:
-    """Base class: chooses the next view of a cycle from what was observed so far."""
+    """Base class: chooses the next view of a cycle from what was observed so far.
+
+    A planner that scores the candidates (a predicted, estimated or true gain) picks by
+    :meth:`choose`, which trades the gain against the camera's travel
+    (:attr:`move_cost_per_m`) the same way for every such planner.
+    """
 
     name: str = "planner"
+    move_cost_per_m: float = 0.0
+    """lambda of :func:`movement_utility` (ours, section 4.2; 0: the paper's choice, the
+    best gain wherever it is). Set by :func:`make_planner`; no effect on a planner that
+    does not score views (Random, Pre-defined)."""
+    last_gains: np.ndarray | None = None
+    """(M,) score of every candidate at the latest ``select``, NaN at visited views; None
+    for a planner that does not score views."""
 
     def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
         """Start a new cycle. ``cycle`` gives the candidates, the camera and, for the
@@ -52,6 +64,16 @@ class Planner:
     def select(self, state: CycleState) -> int:
         """Index of the next view; must be an unvisited candidate."""
         raise NotImplementedError
+
+    def choose(self, state: CycleState, gains: np.ndarray) -> int:
+        """The unvisited view of best :func:`movement_utility` given (M,) ``gains``
+        (values at visited views are ignored); keeps them as :attr:`last_gains`."""
+        gains = np.where(state.visited, np.nan, np.asarray(gains, dtype=np.float64))
+        self.last_gains = gains
+        travel = (self.cycle.path_lengths_m[state.history[-1]] if self.move_cost_per_m
+                  else np.zeros(len(gains)))
+        return int(np.argmax(movement_utility(gains, state.visited, travel,
+                                              self.move_cost_per_m)))
 
 
 PlannerFactory = Callable[..., Planner]
@@ -101,10 +123,50 @@ def check_planner(name: str) -> None:
 
 
 def make_planner(name: str, **kwargs: Any) -> Planner:
-    """Build a registered planner; ``kwargs`` go to its constructor (e.g. ``checkpoint``)."""
+    """Build a registered planner; ``kwargs`` go to its constructor (e.g. ``checkpoint``),
+    but ``move_cost_per_m`` (default 0) sets its :attr:`Planner.move_cost_per_m`."""
+    move_cost_per_m = float(kwargs.pop("move_cost_per_m", 0.0))
+    if move_cost_per_m < 0:
+        raise ValueError(f"the movement cost must be >= 0, got {move_cost_per_m}")
     planner = planner_factory(name)(**kwargs)
     planner.name = name
+    planner.move_cost_per_m = move_cost_per_m
     return planner
+
+
+def movement_utility(gains: np.ndarray, visited: np.ndarray, travel_m: np.ndarray,
+                     move_cost_per_m: float) -> np.ndarray:
+    """Utility of each view: ``g / g_max - lambda * d`` (ours, section 4.2).
+
+    Gains come in each planner's own unit (a share, nats, a log count), so they are
+    divided by the best unvisited gain ``g_max`` (where it is positive): lambda = 0.5 /m
+    means that a metre of travel costs half of the best view's gain, for any planner.
+    With lambda = 0 the choice is the paper's argmax of the gain.
+
+    Parameters
+    ----------
+    gains : (M,) float
+        Each candidate's score.
+    visited : (M,) bool
+        V_t.
+    travel_m : (M,) float
+        Path length from the current view to each candidate (:mod:`sslnbv.geometry.path`).
+    move_cost_per_m : float
+        lambda, per metre.
+
+    Returns
+    -------
+    (M,) float
+        The utility; -inf at visited views.
+    """
+    visited = np.asarray(visited, dtype=bool)
+    if visited.all():
+        raise ValueError("every candidate has been visited")
+    g = np.asarray(gains, dtype=np.float64)
+    best = float(np.max(g[~visited]))
+    scale = best if best > 0 else 1.0
+    utility = g / scale - move_cost_per_m * np.asarray(travel_m, dtype=np.float64)
+    return np.where(visited, -np.inf, utility)
 
 
 def unvisited(state: CycleState) -> np.ndarray:

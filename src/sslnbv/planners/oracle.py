@@ -11,19 +11,14 @@ from sslnbv.planners.base import Planner, register_planner, unvisited
 class GreedyPlanner(Planner):
     """Captures every unvisited candidate and takes the one with the best score."""
 
-    last_gains: np.ndarray | None = None
-    """(M,) score of every candidate at the latest ``select``, NaN at visited views."""
-
     def score(self, view: int) -> float:
         raise NotImplementedError
 
     def select(self, state: CycleState) -> int:
         views = unvisited(state)
-        scores = np.array([self.score(int(v)) for v in views])
         gains = np.full(len(state.visited), np.nan)
-        gains[views] = scores
-        self.last_gains = gains
-        return int(views[int(np.argmax(scores))])
+        gains[views] = [self.score(int(v)) for v in views]
+        return self.choose(state, gains)
 
 
 @register_planner("oracle")

@@ -340,8 +340,6 @@ class VoxelNBVPlanner(Planner):
                  device: str | torch.device | None = None, **overrides: Any) -> None:
         self.config = dataclasses.replace(config or VoxelNBVConfig(), **overrides)
         self.backend, self.device = resolve_backend(self.config, device)
-        self.last_gains: np.ndarray | None = None
-        """(M,) gain of the latest ``select``, NaN at visited views."""
 
     gain_label = "Voxel-NBV gain (nats)"
 
@@ -373,8 +371,7 @@ class VoxelNBVPlanner(Planner):
         gains[todo] = candidate_gains(self.grid, self.ray_origins_m[todo],
                                       self.ray_directions[todo], self.config, self.backend,
                                       self.device)
-        self.last_gains = gains
-        return int(todo[np.argmax(gains[todo])])
+        return self.choose(state, gains)
 
 
 VARIANTS: dict[str, VoxelNBVConfig] = {

@@ -45,6 +45,9 @@ class Scenario:
     """View heights h1..h3."""
     angles_deg: tuple[float, ...] = tuple(np.linspace(0.0, 360.0, 11, endpoint=False))
     """View angles a1..a11 around the plant axis."""
+    max_pitch_deg: float = 0.0
+    """Tilt of the lowest ring of views upwards and of the highest downwards, the rings
+    between tilted linearly (ours, S1-99 and S1-297; 0: every view level, the paper's)."""
     axis_xy_m: tuple[float, float] = (0.0, 0.0)
     """The vertical axis the views face."""
     plant_base_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -115,13 +118,20 @@ class Scenario:
         if self.custom_views:
             return self.custom_views
         ax, ay = self.axis_xy_m
+        rise = self.radius_m * np.tan(np.radians(self.pitches_deg))
         poses = []
         for a in self.angles_deg:
-            for h in self.heights_m:
+            for h, up in zip(self.heights_m, rise, strict=True):
                 eye = np.array([ax + self.radius_m * np.cos(np.radians(a)),
                                 ay + self.radius_m * np.sin(np.radians(a)), h])
-                poses.append(look_at(eye, np.array([ax, ay, h])))
+                poses.append(look_at(eye, np.array([ax, ay, h + up])))
         return tuple(poses)
+
+    @property
+    def pitches_deg(self) -> np.ndarray:
+        """(n_heights,) upward tilt of each ring of views: ``+max_pitch_deg`` at the lowest
+        height to ``-max_pitch_deg`` at the highest (all 0 for the paper's scenarios)."""
+        return np.linspace(self.max_pitch_deg, -self.max_pitch_deg, len(self.heights_m))
 
     def placements(self) -> list[Placement]:
         """Every placement the scenario can draw (its offset grid x rotations)."""
@@ -161,16 +171,29 @@ def _rw() -> Scenario:
     )
 
 
+def _s1_finer(n_heights: int) -> Scenario:
+    """S1 with 33 angles (every 10.9 deg) and ``n_heights`` rings from 0.04 to 0.46 m, the
+    lowest tilted 20 deg up and the highest 20 deg down: 33 x 3 = 99 or 33 x 9 = 297
+    candidates (ours; section 4.2.4 asks whether 33 are enough)."""
+    return Scenario(name=f"s1-{33 * n_heights}",
+                    heights_m=tuple(np.round(np.linspace(0.04, 0.46, n_heights), 4)),
+                    angles_deg=tuple(np.linspace(0.0, 360.0, 33, endpoint=False)),
+                    max_pitch_deg=20.0)
+
+
 SCENARIOS: dict[str, Scenario] = {
     "s1": Scenario(),
     "s2": Scenario(name="s2", radius_m=0.5, offset_range_m=0.3, plants=("P1", "P2", "P3"),
                    folds=(("P1",), ("P2",), ("P3",))),
     "rw": _rw(),
+    "s1-99": _s1_finer(3),
+    "s1-297": _s1_finer(9),
 }
 
 
 def get_scenario(name: str, views_file: str | Path | None = None) -> Scenario:
-    """A scenario by name (``s1``, ``s2``, ``rw``), optionally with custom candidates."""
+    """A scenario by name (``s1``, ``s2``, ``rw``, ``s1-99``, ``s1-297``), optionally with
+    custom candidates."""
     key = name.lower()
     if key not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")

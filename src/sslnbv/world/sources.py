@@ -15,7 +15,7 @@ import numpy as np
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.cloud import read_ply
 from sslnbv.geometry.pose import Pose
-from sslnbv.world.ground_truth import ground_truth_cloud
+from sslnbv.world.ground_truth import ground_truth_cloud, ground_truth_organs
 from sslnbv.world.mesh import PlantMesh
 from sslnbv.world.plants import plant_label
 from sslnbv.world.robot import SensorSource, as_stored, merge_views
@@ -50,27 +50,44 @@ class ViewSource(Protocol):
         """P^o for evaluation, or None where no ground truth exists (a live robot)."""
         ...
 
+    # Optional: ``ground_truth_organs() -> (|P^o|,) int or None``, the organ
+    # (sslnbv.world.mesh.ORGANS) of each point of P^o, for R per organ.
+
 
 class SimulatedSource(SensorSource):
     """A plant at a placement in front of the simulated camera of a scenario."""
 
     def __init__(self, plant: PlantMesh, scenario: Scenario, placement: Placement,
-                 rng: np.random.Generator, ground_truth_local: np.ndarray | None = None) -> None:
+                 rng: np.random.Generator, ground_truth_local: np.ndarray | None = None,
+                 ground_truth_organs: np.ndarray | None = None) -> None:
         self.plant, self.placement = plant, placement
         self.sensor = DepthCamera(scenario.camera, scenario.processing, scenario.noise)
         self.scene = RaycastScene(place_mesh(plant, placement.offset_m, placement.theta_deg),
                                   plant.triangles)
         super().__init__(SimulatedCamera(self.sensor, self.scene, rng), scenario)
         self._gt_local = ground_truth_local
+        self._gt_organs = ground_truth_organs
+
+    def _ground_truth_local(self) -> np.ndarray:
+        if self._gt_local is None:
+            self._gt_local = ground_truth_cloud(self.plant, self.processing.voxel_size_m)
+        return self._gt_local
 
     def ground_truth(self) -> np.ndarray | None:
         if self.scenario.ground_truth_from_views:
             return super().ground_truth()
-        local = self._gt_local
-        if local is None:
-            local = ground_truth_cloud(self.plant, self.processing.voxel_size_m)
         p = self.placement
-        return as_stored(place_points(local, p.offset_m, p.theta_deg))
+        return as_stored(place_points(self._ground_truth_local(), p.offset_m, p.theta_deg))
+
+    def ground_truth_organs(self) -> np.ndarray | None:
+        """The organ of each point of :meth:`ground_truth` (None where P^o is merged from
+        the views: RW)."""
+        if self.scenario.ground_truth_from_views:
+            return None
+        if self._gt_organs is None:
+            self._gt_organs = ground_truth_organs(self.plant, self._ground_truth_local(),
+                                                  self.processing.voxel_size_m)
+        return self._gt_organs
 
 
 class DatasetSource:
