@@ -77,7 +77,8 @@ def test_a_high_move_cost_makes_the_oracle_go_to_the_nearest_view(make_cycle):
         assert cycle.path_lengths_m[here, view] == pytest.approx(
             cycle.path_lengths_m[here, free].min())
         state = cycle.step(view)
-    hops = [cycle.path_lengths_m[a, b] for a, b in zip(state.history, state.history[1:])]
+    hops = [cycle.path_lengths_m[a, b] for a, b in zip(state.history[:-1], state.history[1:],
+                                                       strict=True)]
     np.testing.assert_allclose(state.distance_m, np.cumsum([0.0, *hops]))
 
 
