@@ -290,3 +290,17 @@ def test_choose_needs_no_cycle_travel_without_a_move_cost():
     planner.cycle = SimpleNamespace()
     state = SimpleNamespace(visited=np.array([True, False, False]), history=[0])
     assert planner.choose(state, np.array([5.0, 1.0, 2.0])) == 2
+
+
+def test_train_and_evaluate_a_99_view_network_from_the_command_line(tmp_path):
+    code, out = invoke("train", "--scenario", "s1-99", "--preset", "tiny", "--plants", "toy",
+                       "--iterations", "2", "--out", tmp_path / "run", "--json")
+    assert code == 0, out
+    code, out = invoke("evaluate", "--scenario", "s1-99", "--planner", "sslnbv",
+                       "--checkpoint", tmp_path / "run" / "checkpoint.pt", "--plants", "toy",
+                       "--reps", "1", "--allow-seen-plants", "--move-cost", "1",
+                       "--out", tmp_path / "e", "--json")
+    assert code == 0, out
+    with open(tmp_path / "e" / "runs.csv") as fh:
+        views = [int(r["view"]) for r in csv.DictReader(fh)]
+    assert len(set(views)) == 10 and max(views) < 99
