@@ -270,6 +270,12 @@ def test_evaluate_with_move_cost_stopping_and_organ_weights(tmp_path):
     code, out = invoke("compare", tmp_path / "a", tmp_path / "b", "--out", tmp_path / "t.md")
     assert code == 0, out
     assert "views used, distance (m)" in (tmp_path / "t.md").read_text()
+    code, out = invoke("compare", tmp_path / "a", tmp_path / "b", "--column",
+                       "recon_ratio_leaf", "--out", tmp_path / "leaf.md")
+    assert code == 0 and "recon_ratio_leaf after" in (tmp_path / "leaf.md").read_text(), out
+    code, out = invoke("compare", tmp_path / "a", tmp_path / "b", "--column",
+                       "recon_ratio_fruit")
+    assert code == 2 and "no cycle has values" in out, out
 
 
 @pytest.mark.parametrize("option, message", [

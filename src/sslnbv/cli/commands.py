@@ -271,14 +271,15 @@ def models(
 
 
 def _paired_rows(dirs: list[Path], names: str | None, folds: str | None,
-                 against: int = 0) -> list[dict]:
+                 against: int = 0, column: str = "recon_ratio") -> list[dict]:
     """``comparison_rows`` of evaluate results from the --names and --folds texts."""
     from sslnbv.evaluation.compare import comparison_rows
 
     labels = _csv(names) or None
     if labels is not None and len(labels) != len(dirs):
         raise ValueError(f"--names gives {len(labels)} names for {len(dirs)} directories")
-    return comparison_rows(dirs, labels, against, [int(f) for f in _csv(folds)] or None)
+    return comparison_rows(dirs, labels, against, [int(f) for f in _csv(folds)] or None,
+                           column)
 
 
 @command
@@ -313,14 +314,17 @@ def compare(
                                 "against (0: the first)."),
     out: Path | None = typer.Option(None, help="Also write the table to this markdown file."),
     folds: str | None = typer.Option(None, help="Only these folds' cycles, e.g. 1 or 1,3."),
+    column: str = typer.Option("recon_ratio", help="The runs.csv curve to compare, e.g. "
+                               "recon_ratio_fruit (cycles whose plant has fruit)."),
 ) -> None:
     """One table of several planners with paired differences and p-values (t-test)."""
     from sslnbv.evaluation.compare import comparison_markdown
 
     if not 0 <= against < len(dirs):
         raise ValueError(f"--against must index one of the {len(dirs)} directories")
-    rows = _paired_rows(dirs, names, folds, against)
-    table = comparison_markdown(rows, rows[against]["name"])
+    rows = _paired_rows(dirs, names, folds, against, column)
+    table = comparison_markdown(rows, rows[against]["name"],
+                                "R" if column == "recon_ratio" else column)
     if out is not None:
         out.write_text(table)
     console.print(table)

@@ -68,13 +68,24 @@ def travel(dirs: list[Path], folds: list[int] | None = None, against: int = 0
 
 
 def comparison_rows(dirs: list[Path], names: list[str] | None = None,
-                    against: int = 0, folds: list[int] | None = None) -> list[dict]:
+                    against: int = 0, folds: list[int] | None = None,
+                    column: str = "recon_ratio") -> list[dict]:
     """One row per result directory: its curve figures (over ``folds``' cycles, default
     all) and its paired difference from ``dirs[against]`` (AUC and final R, 95 % CI
-    half-width and p)."""
-    curves = paired_curves(dirs, folds)
+    half-width and p), and its travel (:func:`travel`).
+
+    ``column`` compares another curve of ``runs.csv`` instead of R, over the cycles where
+    it has values in every directory (an organ's R, ``recon_ratio_fruit``: the cycles
+    whose plant has fruit); travel is then left out.
+    """
+    curves = paired_curves(dirs, folds, column)
+    found = travel(dirs, folds, against) if column == "recon_ratio" else None
+    if column != "recon_ratio":
+        known = ~np.any([np.isnan(c).any(axis=1) for c in curves], axis=0)
+        if not known.any():
+            raise ValueError(f"no cycle has values of {column} in every directory")
+        curves = [c[known] for c in curves]
     names = names or [s.get("label") or s["planner"] for s in load_summaries(dirs)]
-    found = travel(dirs, folds, against)
     moves: list[dict | None] = [None] * len(dirs) if found is None else list(found)
     rows = []
     for name, c, move in zip(names, curves, moves, strict=True):
@@ -84,10 +95,11 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
     return rows
 
 
-def comparison_markdown(rows: list[dict], against_name: str) -> str:
-    """A markdown table of :func:`comparison_rows` (differences: ``against`` minus row)."""
+def comparison_markdown(rows: list[dict], against_name: str, what: str = "R") -> str:
+    """A markdown table of :func:`comparison_rows` (differences: ``against`` minus row);
+    ``what`` names the compared curve."""
     views = "/".join(str(v) for v in REPORT_VIEWS)
-    lines = [f"| planner | R after {views} views | views to 0.8 / 0.9 | AUC | "
+    lines = [f"| planner | {what} after {views} views | views to 0.8 / 0.9 | AUC | "
              f"{against_name} - planner: AUC (95 % CI), p | R(final), p | views used, "
              "distance (m), p |",
              "|---|---|---|---|---|---|---|"]
