@@ -260,6 +260,7 @@ def test_evaluate_with_move_cost_stopping_and_organ_weights(tmp_path):
     with open(tmp_path / "a" / "runs.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert rows[0]["distance_m"] == "0.000000" and rows[0]["recon_ratio_fruit"] == ""
+    assert rows[0]["best_gain"] == "" and float(rows[1]["best_gain"]) > 0
     assert (tmp_path / "a" / "recon_distance.png").is_file()
     code, out = invoke("evaluate", "--planner", "random", *args, "--out", tmp_path / "b",
                        "--distance-budget", "1.5")

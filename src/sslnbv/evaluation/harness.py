@@ -64,6 +64,9 @@ class CycleRecord:
     """R of each organ of the plant after each view (where the plant's organs are known)."""
     n_views: int = 0
     """The views the cycle could take (n); more than ``len(views)`` where it stopped."""
+    best_gain: list[float] = field(default_factory=list)
+    """The planner's best score (:func:`best_gain`) at the decision that led to each view
+    after the start view; NaN for a planner that does not score views."""
 
 
 @dataclass(frozen=True)
@@ -157,6 +160,7 @@ def run_episode(factory: CycleFactory, episode: Episode, planner: Planner,
         if stop is not None and stop.stops(cycle, view, best, first_best):
             break
         record.plan_time_s.append(elapsed)
+        record.best_gain.append(np.nan if best is None else best)
         state = cycle.step(view)
     record.views, record.ig, record.label = list(state.history), list(state.ig), list(state.label)
     record.recon_ratio, record.distance_m = list(state.recon_ratio), list(state.distance_m)
@@ -268,10 +272,11 @@ def write_results(out_dir: Path, records: list[CycleRecord], scenario: str, plan
 
 
 RUN_COLUMNS = ("fold", "rep", "plant", "placement", "start_view", "step", "view", "ig",
-               "label", "recon_ratio", "plan_time_s", "distance_m",
+               "label", "recon_ratio", "plan_time_s", "distance_m", "best_gain",
                *(f"recon_ratio_{organ}" for organ in ORGANS))
-"""``runs.csv``'s columns; ``recon_ratio_<organ>`` is empty where the plant has no such
-organ or its organs are unknown."""
+"""``runs.csv``'s columns; ``best_gain`` is empty at the start view and for planners that
+do not score views, ``recon_ratio_<organ>`` where the plant has no such organ or its
+organs are unknown."""
 
 
 def write_runs_csv(path: Path, records: Iterable[CycleRecord]) -> None:
@@ -283,15 +288,19 @@ def write_runs_csv(path: Path, records: Iterable[CycleRecord]) -> None:
             e = r.episode
             place = e.placement if isinstance(e.placement, str) else e.placement.label()
             times = [0.0, *r.plan_time_s]  # the start view is not planned
+            best = [np.nan, *r.best_gain]
             for i, view in enumerate(r.views):
                 organs = [_cell(r.organ_recon_ratio.get(o), i) for o in ORGANS]
                 w.writerow([e.fold, e.rep, e.plant, place, e.start_view, i + 1, view,
                             f"{r.ig[i]:.6f}", f"{r.label[i]:.6f}", f"{r.recon_ratio[i]:.6f}",
-                            f"{times[i]:.6f}", _cell(r.distance_m, i), *organs])
+                            f"{times[i]:.6f}", _cell(r.distance_m, i), _cell(best, i),
+                            *organs])
 
 
 def _cell(values: list[float] | None, i: int) -> str:
-    return f"{values[i]:.6f}" if values and i < len(values) else ""
+    """A number of ``values[i]`` for runs.csv: empty where there is none (or NaN)."""
+    ok = values is not None and i < len(values) and not np.isnan(values[i])
+    return f"{values[i]:.6f}" if ok and values is not None else ""
 
 
 def read_runs_csv(path: Path, column: str = "recon_ratio") -> dict[tuple[int, int], list[float]]:
