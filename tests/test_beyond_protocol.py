@@ -95,12 +95,12 @@ def test_without_move_cost_the_choice_is_the_papers(make_cycle):
 
 
 # -- stopping ---------------------------------------------------------------------------------
-class Halving(Planner):
-    """Scores the next view in index order at 1, 1/2, 1/4, ... of the first decision's."""
+class RiseThenHalve(Planner):
+    """Scores the next view in index order at 1, 2, then 1, 1/2, 1/4, ... (a peak of 2)."""
 
     def select(self, state) -> int:
         gains = np.zeros(len(state.visited))
-        gains[unvisited(state)[0]] = 0.5 ** (state.step - 1)
+        gains[unvisited(state)[0]] = 2.0 ** min(state.step - 1, 3 - state.step)
         return self.choose(state, gains)
 
 
@@ -118,13 +118,14 @@ def toy_factory(toy, small_s1):
     return factory
 
 
-def test_the_gain_rule_stops_when_the_best_gain_falls_under_its_share(toy_factory):
-    # decisions score 1, 1/2, 1/4, 1/8: under 0.2 of the first at the fourth decision
-    record = run_episode(toy_factory, _episode(), Halving(), StopRule(gain_ratio=0.2))
-    assert record.views == [0, 1, 2, 3] and len(record.plan_time_s) == 3
-    assert record.n_views == 10
-    full = run_episode(toy_factory, _episode(), Halving(), StopRule())
-    assert len(full.views) == 10 and full.recon_ratio[:4] == record.recon_ratio
+def test_the_gain_rule_stops_when_the_best_gain_falls_under_its_share_of_the_peak(
+        toy_factory):
+    # decisions score 1, 2, 1, 1/2, 1/4: under 0.2 of the peak (2) at the fifth decision
+    record = run_episode(toy_factory, _episode(), RiseThenHalve(), StopRule(gain_ratio=0.2))
+    assert record.views == [0, 1, 2, 3, 4] and record.best_gain == [1.0, 2.0, 1.0, 0.5]
+    assert record.n_views == 10 and len(record.plan_time_s) == 4
+    full = run_episode(toy_factory, _episode(), RiseThenHalve(), StopRule())
+    assert len(full.views) == 10 and full.recon_ratio[:5] == record.recon_ratio
 
 
 def test_the_distance_budget_is_never_exceeded(toy_factory):

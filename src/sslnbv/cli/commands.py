@@ -216,8 +216,8 @@ def evaluate(
                                     "takes gain / best gain - lambda x camera path length "
                                     "(0: the paper's choice)."),
     stop_gain_ratio: float | None = typer.Option(None, help="End a cycle early when the "
-                                                 "best gain falls under this share of the "
-                                                 "first decision's (e.g. 0.2)."),
+                                                 "planner's best gain falls under this "
+                                                 "share of the cycle's peak (e.g. 0.8)."),
     distance_budget: float | None = typer.Option(None, help="End a cycle rather than move "
                                                  "the camera past this path length (m)."),
     organ_weights: str | None = typer.Option(None, help="Weight captured points by organ "

@@ -79,8 +79,8 @@ class EvalConfig:
     """lambda: a scoring planner's utility is its gain (over the best one) minus lambda x
     the camera's path length in m (:func:`~sslnbv.planners.base.movement_utility`)."""
     stop_gain_ratio: float | None = None
-    """End a cycle when the best gain falls under this share of its first decision's
-    (:class:`~sslnbv.evaluation.harness.StopRule`)."""
+    """End a cycle when the best gain falls under this share of the cycle's peak best
+    gain so far (:class:`~sslnbv.evaluation.harness.StopRule`)."""
     distance_budget_m: float | None = None
     """End a cycle rather than move the camera past this path length."""
     organ_weights: dict[str, float] | None = None

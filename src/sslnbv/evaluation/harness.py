@@ -77,9 +77,11 @@ class StopRule:
 
     gain_ratio: float | None = None
     """Stop when the planner's best gain among the unvisited views falls under this share
-    of its best gain at the cycle's first decision: a unit-free threshold on a predicted
-    (learned), estimated (Voxel-NBV) or true (oracles) gain. No effect on a planner that
-    does not score views."""
+    of the largest such best gain of the cycle's decisions so far: a unit-free threshold
+    on a predicted (learned), estimated (Voxel-NBV) or true (oracles) gain. The peak, not
+    the first decision's, because Voxel-NBV's gain grows over the first views (the
+    surface it counts near is found as they come). No effect on a planner that does not
+    score views."""
     distance_budget_m: float | None = None
     """Stop rather than make a move that takes the camera's path past this length."""
 
@@ -90,11 +92,11 @@ class StopRule:
                 raise ValueError(f"{name} must be >= 0, got {value}")
 
     def stops(self, cycle: ReconstructionCycle, view: int, best: float | None,
-              first_best: float | None) -> bool:
+              peak: float | None) -> bool:
         """Whether the cycle ends instead of moving to ``view``, the planner's choice;
-        ``best`` is its best gain now, ``first_best`` at the first decision."""
-        if (self.gain_ratio is not None and best is not None and first_best is not None
-                and best < self.gain_ratio * first_best):
+        ``best`` is its best gain now, ``peak`` the largest one of the cycle so far."""
+        if (self.gain_ratio is not None and best is not None and peak is not None
+                and best < self.gain_ratio * peak):
             return True
         if self.distance_budget_m is None:
             return False
@@ -150,14 +152,14 @@ def run_episode(factory: CycleFactory, episode: Episode, planner: Planner,
     R, distance travelled and planning time after every view."""
     cycle, state = start_episode(factory, episode, planner)
     record = CycleRecord(episode, n_views=cycle.n_views)
-    first_best: float | None = None
+    peak: float | None = None
     while not cycle.done:
         t0 = time.perf_counter()
         view = planner.select(state)
         elapsed = time.perf_counter() - t0
         best = best_gain(planner)
-        first_best = best if first_best is None else first_best
-        if stop is not None and stop.stops(cycle, view, best, first_best):
+        peak = best if peak is None or best is None else max(peak, best)
+        if stop is not None and stop.stops(cycle, view, best, peak):
             break
         record.plan_time_s.append(elapsed)
         record.best_gain.append(np.nan if best is None else best)
