@@ -97,7 +97,7 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
     text = report.read_text()
     rows = {line.split(" | ")[0][2:]: line for line in text.splitlines() if "|" in line}
     for planner in ("random", "predefined", "oracle", "pcnbv"):  # each against SSL-NBV
-        assert rows[planner].count("p = ") == 2  # AUC and R(final)
+        assert rows[planner].count("p = ") == 3  # AUC, R(final) and distance travelled
     assert "(reference)" in rows["sslnbv"] and "two-sided paired t-test" in text
     timing = [line for line in text.splitlines() if line.startswith(("| CPU (", "| GPU ("))]
     assert [line.split(" | ")[1] for line in timing] == ["sslnbv", "pcnbv"]  # Table 1
