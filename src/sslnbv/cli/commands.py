@@ -18,6 +18,10 @@ SENSOR_HELP = ("A robot instead of the simulator: module:factory or file.py:fact
                "(README, 'Use it on your robot').")
 PLANNER_HELP = ("One of " + ", ".join(planner_names()) + " (sslnbv.planners: a planner "
                 "registered by name, or another package's entry point).")
+BACKEND_HELP = ("Where the cycles run: local (worker processes here) or ray (Ray tasks; "
+                "pip install -e '.[ray]'). Same results either way.")
+RAY_ADDRESS_HELP = ("--backend ray: the cluster to join, HOST:PORT or auto (the one "
+                    "`ray start` runs here); default RAY_ADDRESS, else a new local instance.")
 LABEL_HELP = ("IG label: share (Eq. 2, the paper's), count, log_count, growth "
               "(sslnbv.geometry.metrics).")
 
@@ -198,16 +202,22 @@ def evaluate(
     allow_seen_plants: bool = typer.Option(False, help="Evaluate a checkpoint on plants it "
                                            "was trained on (refused otherwise)."),
     sensor: str | None = typer.Option(None, help=SENSOR_HELP),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
 ) -> None:
-    """Reconstruction cycles with one planner over the K-fold test sets."""
+    """Reconstruction cycles with one planner over the K-fold test sets; a rerun into
+    --out runs only the cycles not finished yet."""
     from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
+    from sslnbv.ray_support import check_backend
 
     _validate(units, out, reps=(reps, 1), workers=(workers, 0), seed=(seed, 0))
+    check_backend(backend)
     config = EvalConfig(
         checkpoint=checkpoint, folds=[int(f) for f in _csv(folds)] or None, reps=reps,
         plants=tuple(_csv(plants_)) or None, dataset=dataset, seed=seed,
         workers=workers or None, units=units, label=label,
-        allow_seen_plants=allow_seen_plants, sensor=sensor)
+        allow_seen_plants=allow_seen_plants, sensor=sensor, backend=backend,
+        ray_address=ray_address)
     summary = run_evaluation(_scenario(scenario, views_file), planner, out, config,
                              [Path(d) for d in _csv(compare)])
     if json_out:
@@ -355,13 +365,17 @@ def experiment(
     workers: int = typer.Option(0, help="Evaluation worker processes (0: all cores)."),
     init: Path | None = typer.Option(None, help="s2/rw: the S1 checkpoint to fine-tune "
                                     "(default: train S1 first at this budget)."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
 ) -> None:
-    """Run a whole experiment of the paper: training, every planner, report.md."""
+    """Run a whole experiment of the paper: training, every planner, report.md; a rerun
+    into --out resumes from what it holds."""
     from sslnbv.evaluation.experiment import run_experiment
 
     _validate(out_dir=out, workers=(workers, 0), seed=(seed, 0))
 
-    report = run_experiment(name, out, budget, seed, workers or None, init)
+    report = run_experiment(name, out, budget, seed, workers or None, init,
+                            backend=backend, ray_address=ray_address)
     console.print(f"report written to {report}")
 
 

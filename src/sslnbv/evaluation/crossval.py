@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -10,7 +11,9 @@ from pathlib import Path
 from typing import Any
 
 from sslnbv.env.factory import CycleFactory
-from sslnbv.evaluation.harness import CycleRecord, plan_episodes, run_episodes, write_results
+from sslnbv.evaluation.backends import EpisodeBatch, get_backend
+from sslnbv.evaluation.harness import CycleRecord, Episode, plan_episodes, write_results
+from sslnbv.evaluation.journal import Journal
 from sslnbv.learning.checkpoint import checkpoint_label, load_checkpoint
 from sslnbv.planners.base import check_planner
 from sslnbv.world.dataset import read_dataset_meta
@@ -66,6 +69,12 @@ class EvalConfig:
     device: str | None = None
     """Torch device of a planner that takes one (the learned ones, Voxel-NBV's); default
     the planner's own choice (a CUDA GPU where there is one)."""
+    backend: str = "local"
+    """Where the cycles run: ``local`` (a process pool of ``workers``) or ``ray`` (a Ray
+    task each, :mod:`sslnbv.evaluation.ray_backend`); the results are the same."""
+    ray_address: str | None = None
+    """The Ray cluster of ``backend="ray"`` (``HOST:PORT`` or ``auto``; default: a local
+    instance)."""
 
 
 def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
@@ -81,9 +90,38 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
     """Run ``config.reps`` cycles per fold and write the results (``summary.json``,
     ``runs.csv``, ``recon_ratio.png``; with ``compare``, ``compare.png`` of these and
     the other result directories). ``progress()`` is called after each cycle (default:
-    a progress bar)."""
-    from sslnbv.progress import progress_bar
+    a progress bar). Cycles are kept as they finish (:mod:`~sslnbv.evaluation.journal`):
+    a rerun into ``out_dir`` runs only the ones missing."""
+    job = prepare_evaluation(scenario, planner, out_dir, config)
+    run_jobs([job], config, f"{planner} on {scenario.name}", progress)
+    summary = finish_evaluation(job)
+    if compare:
+        from sslnbv.evaluation.figures import plot_recon_curves
 
+        plot_recon_curves([summary, *load_summaries(compare)], Path(out_dir) / "compare.png")
+    return summary
+
+
+@dataclass
+class EvalJob:
+    """One planner's evaluation, prepared: its episodes in batches, and what is done."""
+
+    scenario: Scenario
+    planner: str
+    out_dir: Path
+    config: EvalConfig
+    sets: dict[int, tuple[str, ...]]
+    label: str
+    episodes: list[Episode]
+    batches: list[EpisodeBatch]
+    """The episodes not done yet, one batch per fold (each fold its own checkpoint)."""
+    journal: Journal
+    wall_time_s: float = 0.0
+
+
+def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
+                       config: EvalConfig) -> EvalJob:
+    """Check everything and plan the episodes of :func:`run_evaluation`, running none."""
     check_planner(planner)
     if config.dataset is not None:
         read_dataset_meta(config.dataset)  # fails clearly when it is not a dataset
@@ -100,27 +138,70 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
                            label=label, sensor=config.sensor)
     factory.check_plants()
     episodes = plan_episodes(scenario, sets, config.reps, config.seed, config.dataset)
-    t0 = time.perf_counter()
-    records: list[CycleRecord] = []
-    with progress_bar(f"{planner} on {scenario.name}", len(episodes)) as bar:
-        for fold in sets:
-            kwargs: dict[str, Any] = ({"checkpoint": _fold_checkpoint(config, fold)}
-                                      if config.checkpoint else {})
-            if config.device is not None:
-                kwargs["device"] = config.device
-            group = [e for e in episodes if e.fold == fold]
-            records += run_episodes(factory, planner, group, kwargs, config.workers,
-                                    progress or bar)
-    extra = {"folds": list(sets), "test_plants": [list(s) for s in sets.values()],
-             "wall_time_s": round(time.perf_counter() - t0, 2), "seed": config.seed,
-             "checkpoint": str(config.checkpoint) if config.checkpoint else None,
-             "ig_label": label, "dataset": str(config.dataset) if config.dataset else None}
-    summary = write_results(Path(out_dir), records, scenario.name, planner, extra)
-    if compare:
-        from sslnbv.evaluation.figures import plot_recon_curves
+    journal = Journal(Path(out_dir), _job_key(scenario, planner, config, sets, label))
+    batches = []
+    for fold in sets:
+        todo = [e for e in episodes if e.fold == fold and e not in journal.done]
+        if todo:
+            batches.append(EpisodeBatch(factory, planner, todo, _planner_kwargs(config, fold)))
+    return EvalJob(scenario, planner, Path(out_dir), config, sets, label, episodes, batches,
+                   journal)
 
-        plot_recon_curves([summary, *load_summaries(compare)], Path(out_dir) / "compare.png")
-    return summary
+
+def _planner_kwargs(config: EvalConfig, fold: int) -> dict[str, Any]:
+    kwargs: dict[str, Any] = ({"checkpoint": _fold_checkpoint(config, fold)}
+                              if config.checkpoint else {})
+    if config.device is not None:
+        kwargs["device"] = config.device
+    return kwargs
+
+
+def _job_key(scenario: Scenario, planner: str, config: EvalConfig,
+             sets: dict[int, tuple[str, ...]], label: str) -> dict[str, Any]:
+    """What fixes the records of a job: a rerun that differs in any of it starts afresh."""
+    ckpts = {str(k): _checksum(_fold_checkpoint(config, k)) for k in sets} \
+        if config.checkpoint else None
+    world = hashlib.sha256(repr(scenario).encode()).hexdigest()
+    return {"scenario": world, "planner": planner, "label": label,
+            "seed": config.seed, "folds": {str(k): list(v) for k, v in sets.items()},
+            "checkpoints": ckpts, "dataset": str(config.dataset), "units": config.units,
+            "device": config.device, "sensor": config.sensor}
+
+
+def _checksum(path: Path) -> str:
+    from sslnbv.learning.checkpoint import resolve_checkpoint
+
+    return hashlib.sha256(resolve_checkpoint(path).read_bytes()).hexdigest()
+
+
+def run_jobs(jobs: list[EvalJob], config: EvalConfig, description: str,
+             progress: Callable[[], None] | None = None) -> None:
+    """Run the cycles of every job not done yet on ``config``'s backend, all at once
+    (the Ray backend interleaves the jobs' tasks), each kept as it finishes."""
+    from sslnbv.progress import progress_bar
+
+    batches = [(job, b) for job in jobs for b in job.batches]
+    backend = get_backend(config.backend, config.workers, config.ray_address)
+    t0 = time.perf_counter()
+    with progress_bar(description, sum(len(b.episodes) for _, b in batches)) as bar:
+        def done(i: int, record: CycleRecord) -> None:
+            batches[i][0].journal.append(record)
+            (progress or bar)()
+
+        backend.run([b for _, b in batches], done)
+    for job in jobs:
+        job.wall_time_s = round(time.perf_counter() - t0, 2)
+
+
+def finish_evaluation(job: EvalJob) -> dict:
+    """Write the results of a job whose cycles are all done; its summary."""
+    config = job.config
+    records = [job.journal.done[e] for e in job.episodes]
+    extra = {"folds": list(job.sets), "test_plants": [list(s) for s in job.sets.values()],
+             "wall_time_s": job.wall_time_s, "seed": config.seed,
+             "checkpoint": str(config.checkpoint) if config.checkpoint else None,
+             "ig_label": job.label, "dataset": str(config.dataset) if config.dataset else None}
+    return write_results(job.out_dir, records, job.scenario.name, job.planner, extra)
 
 
 def _fold_checkpoint(config: EvalConfig, fold: int) -> Path:

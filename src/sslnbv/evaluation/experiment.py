@@ -21,11 +21,18 @@ import csv
 import json
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from sslnbv.evaluation.compare import comparison_markdown, comparison_rows
-from sslnbv.evaluation.crossval import evaluate_planner
+from sslnbv.evaluation.crossval import (
+    EvalConfig,
+    evaluate_planner,
+    finish_evaluation,
+    prepare_evaluation,
+    run_jobs,
+)
 from sslnbv.evaluation.efficiency import (
     annotation_efficiency,
     efficiency_markdown,
@@ -34,7 +41,9 @@ from sslnbv.evaluation.efficiency import (
 )
 from sslnbv.evaluation.figures import plot_recon_curves
 from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.learning.checkpoint import CHECKPOINT_NAME
 from sslnbv.learning.train import train_method
+from sslnbv.ray_support import check_backend
 from sslnbv.world.scenarios import Scenario, get_scenario
 
 BASELINES = ("random", "predefined", "voxel", "voxel-grid", "ig-oracle", "oracle")
@@ -78,11 +87,15 @@ BUDGETS = {
 
 def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0,
                    workers: int | None = None, init: Path | None = None,
-                   scenario: Scenario | None = None) -> Path:
+                   scenario: Scenario | None = None, backend: str = "local",
+                   ray_address: str | None = None) -> Path:
     """Run experiment ``name`` (s1, s2, rw) and write ``out_dir/report.md``.
 
     ``scenario`` replaces the named scenario's world (its plants and folds, say) while
-    keeping the experiment's protocol.
+    keeping the experiment's protocol. The evaluations run on ``backend`` (``workers``
+    processes here, or Ray tasks on the cluster at ``ray_address``:
+    :class:`~sslnbv.evaluation.crossval.EvalConfig`). A rerun into ``out_dir`` resumes:
+    finished training runs and cycles are kept.
     """
     if budget not in BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; choose one of {', '.join(BUDGETS)}")
@@ -92,7 +105,9 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
     if b.camera is not None:
         scenario = replace(scenario, camera=b.camera)
     runner = {"s1": _s1, "s2": _s2, "rw": _rw}[name]
-    sections = runner(scenario, b, out_dir, seed, workers, init)
+    execution = {"workers": workers, "backend": backend, "ray_address": ray_address}
+    check_backend(backend)
+    sections = runner(scenario, b, out_dir, seed, execution, init)
     return write_report(out_dir, scenario, budget, sections)
 
 
@@ -102,8 +117,9 @@ def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int,
     """``method`` trained at the budget's size: T iterations (SSL-NBV) or F samples;
     SSL-NBV keeps its network at the iterations ``snapshots``."""
     keep = (f"snapshot_at={','.join(map(str, snapshots))}",) if snapshots else ()
+    resume = (Path(out_dir) / CHECKPOINT_NAME).is_file()  # a rerun: go on where it stopped
     return train_method(method, scenario, out_dir, fold=fold, preset=b.preset, seed=seed,
-                        dataset=dataset, init=init, settings=keep,
+                        dataset=dataset, init=init, settings=keep, resume=resume,
                         iterations=b.iterations if method == "sslnbv" else None,
                         samples=b.pcnbv_samples if method == "pcnbv" else None)
 
@@ -125,18 +141,23 @@ def _train_pair(scenario: Scenario, b: Budget, out: Path, fold: int, seed: int) 
     return _train_fold(scenario, b, {m: out / f"fold{fold}" / m for m in b.methods}, fold, seed)
 
 
-def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int, workers: int | None,
-                  learned: dict[str, Path], dataset: Path | None = None) -> list[dict]:
-    """Every planner on the same episodes (paired seeds); learned ones per fold."""
-    summaries = []
+def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int,
+                  execution: dict[str, Any], learned: dict[str, Path],
+                  dataset: Path | None = None) -> list[dict]:
+    """Every planner on the same episodes (paired seeds); learned ones per fold. All
+    planners' cycles run at once (on Ray: interleaved tasks), each kept as it finishes."""
     runs = [(p, p, None) for p in b.baselines] + [(n, n.split(":")[0], c)
                                                    for n, c in learned.items()]
-    for label, planner, ckpt in runs:
-        where = out / "eval" / label.replace(":", "-")
-        s = evaluate_planner(scenario, planner, where, checkpoint=ckpt,
-                             folds=list(_folds(scenario, b)), reps=b.reps, dataset=dataset,
-                             seed=seed, workers=workers)
-        s["label"], s["eval_dir"] = label, str(where)
+    config = EvalConfig(folds=list(_folds(scenario, b)), reps=b.reps, dataset=dataset,
+                        seed=seed, **execution)
+    jobs = [prepare_evaluation(scenario, planner, out / "eval" / label.replace(":", "-"),
+                               replace(config, checkpoint=ckpt))
+            for label, planner, ckpt in runs]
+    run_jobs(jobs, config, f"{len(jobs)} planners on {scenario.name}")
+    summaries = []
+    for (label, _, _), job in zip(runs, jobs, strict=True):
+        s = finish_evaluation(job)
+        s["label"], s["eval_dir"] = label, str(job.out_dir)
         summaries.append(s)
     plot_recon_curves(summaries, out / "recon_ratio.png")
     return summaries
@@ -146,14 +167,14 @@ def _folds(scenario: Scenario, b: Budget) -> tuple[int, ...]:
     return b.folds or tuple(range(1, len(scenario.folds) + 1))
 
 
-def _s1(scenario, b, out, seed, workers, init) -> dict:
+def _s1(scenario, b, out, seed, execution, init) -> dict:
     trained = {k: _train_pair(scenario, b, out, k, seed) for k in _folds(scenario, b)}
     tmpl = {m: out / "fold{fold}" / m / "checkpoint.pt" for m in b.methods}
-    summaries = _evaluate_all(scenario, b, out, seed, workers, tmpl)
+    summaries = _evaluate_all(scenario, b, out, seed, execution, tmpl)
     learning_curve(out, _folds(scenario, b)[0], out / "learning_curve.png")
     return {"summaries": summaries, "training": trained,
             "cpu_timing": _cpu_timing(scenario, summaries, out, b, seed),
-            **_efficiency(scenario, b, out, seed, workers, trained, "sslnbv", "Fig. 8")}
+            **_efficiency(scenario, b, out, seed, execution, trained, "sslnbv", "Fig. 8")}
 
 
 def _cpu_timing(scenario: Scenario, summaries: list[dict], out: Path, b: Budget,
@@ -166,8 +187,9 @@ def _cpu_timing(scenario: Scenario, summaries: list[dict], out: Path, b: Budget,
     return retime(scenario, summaries, out / "timing", "cpu", min(b.reps, TIMING_REPS), seed)
 
 
-def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int, workers: int | None,
-                trained: dict, run_name: str, figure: str, dataset: Path | None = None) -> dict:
+def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int,
+                execution: dict[str, Any], trained: dict, run_name: str, figure: str,
+                dataset: Path | None = None) -> dict:
     """Figs. 8 / 11 on the first fold: SSL-NBV's kept networks against PC-NBV on its test
     plants; nothing where the budget trains only one of them."""
     k = _folds(scenario, b)[0]
@@ -176,7 +198,7 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int, workers: in
     result = annotation_efficiency(scenario, out / f"fold{k}" / run_name, out / "eval" / "pcnbv",
                                    out / "efficiency", k, trained[k]["pcnbv"]["annotations"],
                                    final_eval=out / "eval" / "sslnbv", reps=b.reps, seed=seed,
-                                   workers=workers, dataset=dataset)
+                                   dataset=dataset, **execution)
     plot_efficiency(result, out / "annotation_efficiency.png",
                     f"{figure}: annotation efficiency, {scenario.name.upper()} fold {k}")
     return {"efficiency": result, "efficiency_figure": figure}
@@ -197,17 +219,17 @@ def _finetune(scenario, b, out, seed, base: dict[str, Path], methods: tuple[str,
                            k, seed, base, dataset) for k in _folds(scenario, b)}
 
 
-def _s2(scenario, b, out, seed, workers, init) -> dict:
+def _s2(scenario, b, out, seed, execution, init) -> dict:
     base = _s1_checkpoints(out, b, seed, init)
     # Fig. 9: only SSL-NBV adapts online; PC-NBV would need S2's ground truth.
     trained = _finetune(scenario, b, out, seed, base, ("sslnbv",))
     learned = {"sslnbv:s1-only": base["sslnbv"], "pcnbv:s1-only": base["pcnbv"],
                "sslnbv:fine-tuned": out / "fold{fold}" / "sslnbv-finetuned" / "checkpoint.pt"}
-    return {"summaries": _evaluate_all(scenario, b, out, seed, workers, learned),
+    return {"summaries": _evaluate_all(scenario, b, out, seed, execution, learned),
             "training": trained}
 
 
-def _rw(scenario, b, out, seed, workers, init) -> dict:
+def _rw(scenario, b, out, seed, execution, init) -> dict:
     from sslnbv.env.factory import CycleFactory
     from sslnbv.world.dataset import collect_dataset
 
@@ -222,9 +244,9 @@ def _rw(scenario, b, out, seed, workers, init) -> dict:
     trained = _finetune(scenario, b, out, seed, base, ("sslnbv", "pcnbv"), dataset)
     learned = {m: out / "fold{fold}" / f"{m}-finetuned" / "checkpoint.pt"
                for m in ("sslnbv", "pcnbv")}
-    summaries = _evaluate_all(scenario, b, out, seed, workers, learned, dataset)
+    summaries = _evaluate_all(scenario, b, out, seed, execution, learned, dataset)
     return {"summaries": summaries, "training": trained,
-            **_efficiency(scenario, b, out, seed, workers, trained, "sslnbv-finetuned",
+            **_efficiency(scenario, b, out, seed, execution, trained, "sslnbv-finetuned",
                           "Fig. 11", dataset)}
 
 
@@ -241,6 +263,8 @@ def learning_curve(out: Path, fold: int, path: Path) -> Path | None:
     import matplotlib.pyplot as plt
 
     metrics = out / f"fold{fold}" / "sslnbv" / "metrics.csv"
+    if not metrics.is_file():  # a budget that trains no SSL-NBV
+        return None
     with open(metrics) as f:
         rows = [r for r in csv.DictReader(f) if r.get("eval_recon")]
     if not rows:

@@ -135,9 +135,10 @@ def _run_in_worker(episode: Episode) -> CycleRecord:
 
 def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episode],
                  planner_kwargs: dict | None = None, workers: int | None = None,
-                 progress: Callable[[], None] | None = None) -> list[CycleRecord]:
+                 progress: Callable[[], None] | None = None,
+                 on_record: Callable[[CycleRecord], None] | None = None) -> list[CycleRecord]:
     """Run ``episodes`` with a planner, over ``workers`` processes (default: all cores);
-    ``progress()`` is called after each episode.
+    ``progress()`` and ``on_record(record)`` are called after each episode.
 
     Results come back in episode order whatever the number of workers.
     """
@@ -147,14 +148,19 @@ def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episod
         workers = 1  # one robot
     planner = make_planner(planner_name, **kwargs)  # here: bad names and paths fail clearly
     if workers == 1 or len(episodes) < MIN_EPISODES_PER_POOL:
-        return [_done(run_episode(factory, e, planner), progress) for e in episodes]
+        return [_done(run_episode(factory, e, planner), progress, on_record)
+                for e in episodes]
     ctx = get_context("spawn")  # fork is unsafe with torch / Open3D threads
     init = (factory, planner_name, planner_factory(planner_name), kwargs)
     with ProcessPoolExecutor(workers, ctx, _init_worker, init) as ex:
-        return [_done(r, progress) for r in ex.map(_run_in_worker, episodes, chunksize=1)]
+        return [_done(r, progress, on_record)
+                for r in ex.map(_run_in_worker, episodes, chunksize=1)]
 
 
-def _done(record: CycleRecord, progress: Callable[[], None] | None) -> CycleRecord:
+def _done(record: CycleRecord, progress: Callable[[], None] | None,
+          on_record: Callable[[CycleRecord], None] | None = None) -> CycleRecord:
+    if on_record is not None:
+        on_record(record)
     if progress is not None:
         progress()
     return record

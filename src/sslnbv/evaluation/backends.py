@@ -1,0 +1,64 @@
+"""Where evaluation cycles run: this machine's process pool, or Ray tasks on a cluster.
+
+A backend runs batches of episodes (each batch one planner configuration on one cycle
+factory) and reports each finished cycle as it comes. Episodes are fixed by
+``(seed, fold, rep)`` before any backend sees them, so every backend gives the same
+records; only the order in which they finish differs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Any, Protocol
+
+from sslnbv.env.factory import CycleFactory
+from sslnbv.evaluation.harness import CycleRecord, Episode, run_episodes
+from sslnbv.ray_support import check_backend
+
+Done = Callable[[int, CycleRecord], None]
+"""Called with (batch index, record) for every finished cycle."""
+
+
+@dataclass(frozen=True)
+class EpisodeBatch:
+    """Episodes run by one planner, built with ``planner_kwargs``, on ``factory``."""
+
+    factory: CycleFactory
+    planner: str
+    episodes: list[Episode]
+    planner_kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+class Backend(Protocol):
+    """What runs the cycles of :func:`~sslnbv.evaluation.crossval.run_jobs`."""
+
+    def run(self, batches: list[EpisodeBatch], done: Done) -> None:
+        """Run every episode of ``batches``, calling ``done`` as each one finishes."""
+        ...
+
+
+@dataclass(frozen=True)
+class LocalBackend:
+    """One batch after another, each over a pool of ``workers`` processes."""
+
+    workers: int | None = None
+    """Worker processes (default: all cores)."""
+
+    def run(self, batches: list[EpisodeBatch], done: Done) -> None:
+        for i, b in enumerate(batches):
+            run_episodes(b.factory, b.planner, b.episodes, b.planner_kwargs, self.workers,
+                         on_record=partial(done, i))
+
+
+def get_backend(name: str = "local", workers: int | None = None,
+                ray_address: str | None = None) -> Backend:
+    """The backend ``name`` (:data:`~sslnbv.ray_support.BACKENDS`); ``workers`` sizes the
+    local pool, ``ray_address`` names the Ray cluster (default: a local instance)."""
+    check_backend(name)
+    if name == "ray":
+        from sslnbv.evaluation.ray_backend import RayBackend
+
+        return RayBackend(ray_address)
+    return LocalBackend(workers)
