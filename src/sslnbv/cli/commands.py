@@ -335,11 +335,22 @@ def train(
                                               "OfflineConfig in sslnbv.learning.config), "
                                               "e.g. --set rho=0.9 --set network.knn=8; "
                                               "applied last, recorded in the checkpoint."),
+    actors: int = typer.Option(0, help="sslnbv: k robots, each with its own simulated "
+                               "plant, feeding one learner (0: the sequential loop; 1 is "
+                               "the same run through the actor machinery)."),
+    sync_every: int = typer.Option(1, help="--actors: rounds between refreshes of the "
+                                   "actors' weights (a round: one motion of each)."),
+    backend: str = typer.Option("local", help="--actors: local (the actors take turns "
+                                "here) or ray (one Ray actor each, in parallel)."),
+    ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
 ) -> None:
     """Train SSL-NBV online or PC-NBV offline on a fold's training plants."""
+    from sslnbv.learning.actors import ActorConfig
     from sslnbv.learning.train import train_method
 
-    _validate(units, iterations=(iterations, 1), samples=(samples, 1), seed=(seed, 0))
+    _validate(units, iterations=(iterations, 1), samples=(samples, 1), seed=(seed, 0),
+              actors=(actors, 0), sync_every=(sync_every, 1))
+    actor_config = ActorConfig(actors, sync_every, backend, ray_address) if actors else None
     if resume and overwrite:
         raise ValueError("--resume continues the run in --out, --overwrite replaces it: "
                          "choose one")
@@ -348,7 +359,7 @@ def train(
         iterations=iterations, preset=preset, init=init, resume=resume, out_dir=out,
         seed=seed, plants=tuple(_csv(plants_)) or None, dataset=dataset, samples=samples,
         units=units, label=label, precision=precision, overwrite=overwrite, sensor=sensor,
-        settings=settings or ())
+        settings=settings or (), actors=actor_config)
     if json_out:
         emit_json(result)
     else:

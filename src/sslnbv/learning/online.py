@@ -13,6 +13,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -102,7 +103,7 @@ def train_sslnbv(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     device = device or pick_device()
-    run = _resume(cfg, env_factory, out_dir, device) if resume else _start(
+    run = _resume(cfg, env_factory, out_dir, device) if resume else start_run(
         cfg, env_factory, rng_seed, init_checkpoint, device)
     if provenance is not None:  # what the network was trained on: scenario, plants, label
         run.provenance = provenance
@@ -163,24 +164,35 @@ def train_sslnbv(
                "eval_recon": None, "faults": run.cycle.faults - counted,
                "wall_time_s": run.wall_time_s}
         counted = run.cycle.faults
-        if cfg.eval_every and run.iteration % cfg.eval_every == 0:
-            row["eval_recon"] = evaluate_cycles(net, env_factory, cfg.eval_cycles, n_views,
-                                                run.val_seed, device)
-        metrics.write(row)
-        if progress is not None:
-            progress(row)
-        if run.iteration % cfg.checkpoint_every == 0 or run.iteration == cfg.iterations:
-            save_checkpoint(out_dir / CHECKPOINT_NAME, _payload(run, cfg))
-        if run.iteration in cfg.snapshot_at:  # Figs. 8 / 11: the net at a fixed A_ssl
-            save_checkpoint(out_dir / snapshot_name(run.iteration), _payload(run, cfg))
+        finish_iteration(run, cfg, row, metrics, progress, out_dir,
+                         partial(run_payload, run, cfg),
+                         partial(evaluate_cycles, net, env_factory, cfg.eval_cycles, n_views,
+                                 run.val_seed, device))
     metrics.close()
     path = out_dir / CHECKPOINT_NAME
     if not path.exists():  # resumed a run that was already finished
-        save_checkpoint(path, _payload(run, cfg))
+        save_checkpoint(path, run_payload(run, cfg))
     return path
 
 
 # -- the pieces the loop uses ---------------------------------------------------------------
+def finish_iteration(run: OnlineRun, cfg: SSLConfig, row: dict[str, Any], metrics: MetricsLog,
+                     progress: Progress | None, out_dir: Path,
+                     payload: Callable[[], dict[str, Any]],
+                     validate: Callable[[], float]) -> None:
+    """What follows an iteration: every ``cfg.eval_every`` the validation score
+    ``validate()`` in ``row``, the metrics row, the checkpoint and the kept copies."""
+    if cfg.eval_every and run.iteration % cfg.eval_every == 0:
+        row["eval_recon"] = validate()
+    metrics.write(row)
+    if progress is not None:
+        progress(row)
+    if run.iteration % cfg.checkpoint_every == 0 or run.iteration == cfg.iterations:
+        save_checkpoint(out_dir / CHECKPOINT_NAME, payload())
+    if run.iteration in cfg.snapshot_at:  # Figs. 8 / 11: the net at a fixed A_ssl
+        save_checkpoint(out_dir / snapshot_name(run.iteration), payload())
+
+
 def snapshot_name(iteration: int) -> str:
     """File name of the copy of the checkpoint kept at ``iteration`` (``cfg.snapshot_at``)."""
     return f"checkpoint-{iteration}.pt"
@@ -281,7 +293,7 @@ class TrainingRun:
 
 
 @dataclass
-class _Run(TrainingRun):
+class OnlineRun(TrainingRun):
     """Everything an online run needs to continue exactly where it stopped."""
 
     cycle: ReconstructionCycle
@@ -312,15 +324,15 @@ def make_rngs(seed: int) -> tuple[dict[str, np.random.Generator], torch.Generato
     return rngs, torch_gen, int(children[-1].generate_state(1)[0])
 
 
-def _begin_cycle(run: _Run, env_factory: EnvFactory) -> None:
+def _begin_cycle(run: OnlineRun, env_factory: EnvFactory) -> None:
     run.cycle_seed = int(run.rngs["env"].integers(2**63))
     run.cycle = env_factory(np.random.default_rng(run.cycle_seed))
     run.state = run.cycle.reset(int(run.rngs["env"].integers(run.cycle.n_candidates)))
     run.n_cycles += 1
 
 
-def _start(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
-           init_checkpoint: str | Path | None, device: torch.device) -> _Run:
+def start_run(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
+           init_checkpoint: str | Path | None, device: torch.device) -> OnlineRun:
     rngs, torch_gen, val_seed = make_rngs(rng_seed)
     cycle_seed = int(rngs["env"].integers(2**63))
     cycle = env_factory(np.random.default_rng(cycle_seed))
@@ -336,19 +348,19 @@ def _start(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
     optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_updates,
                                           cfg.lr_gamma)
     state = cycle.reset(int(rngs["env"].integers(m)))
-    return _Run(net, optimizer, scheduler, ReplayBuffer(cfg.buffer_size, net.cfg.n_points, m),
+    return OnlineRun(net, optimizer, scheduler, ReplayBuffer(cfg.buffer_size, net.cfg.n_points, m),
                 rngs, torch_gen, rng_seed, val_seed, cycle, state, cycle_seed, n_cycles=1,
                 epsilon=cfg.eps_ini)
 
 
 def _resume(cfg: SSLConfig, env_factory: EnvFactory, out_dir: Path,
-            device: torch.device) -> _Run:
+            device: torch.device) -> OnlineRun:
     ckpt, net, optimizer, scheduler, buffer, rngs, torch_gen = restore_training(
         out_dir, "sslnbv", cfg, cfg.lr_step_updates, cfg.buffer_size, device)
     extra = ckpt["extra"]
     cycle, state = replay_cycle(env_factory, extra["cycle_seed"], extra["history"],
                                 extra["cycle_ig"])
-    return _Run(net, optimizer, scheduler, buffer, rngs, torch_gen, extra["rng_seed"],
+    return OnlineRun(net, optimizer, scheduler, buffer, rngs, torch_gen, extra["rng_seed"],
                 extra["val_seed"], cycle, state, extra["cycle_seed"], ckpt["iteration"],
                 extra["n_cycles"], ckpt["annotations"], ckpt["epsilon"], ckpt["wall_time_s"],
                 provenance=ckpt.get("provenance", {}))
@@ -404,7 +416,7 @@ def replay_cycle(env_factory: EnvFactory, cycle_seed: int, history: list[int],
     return cycle, state
 
 
-def _payload(run: _Run, cfg: SSLConfig) -> dict[str, Any]:
+def run_payload(run: OnlineRun, cfg: SSLConfig) -> dict[str, Any]:
     return {
         "format": FORMAT_VERSION, "method": "sslnbv", "n_candidates": run.net.n_candidates,
         "network_config": config_dict(run.net.cfg), "train_config": config_dict(cfg),

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.files import held_directory
+from sslnbv.learning.actors import ActorConfig, train_actors
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME, load_checkpoint, resolve_checkpoint
 from sslnbv.learning.config import (
     OfflineConfig,
@@ -38,7 +39,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
                  samples: int | None = None, units: str | None = None,
                  label: str | None = None, precision: str | None = None,
                  overwrite: bool = True, sensor: str | None = None,
-                 settings: Sequence[str] = ()) -> dict:
+                 settings: Sequence[str] = (), actors: ActorConfig | None = None) -> dict:
     """Train ``method`` and return a summary (iterations, annotations, checkpoint, time).
 
     ``out_dir`` is held by this process for the run (:func:`~sslnbv.files.held_directory`);
@@ -51,7 +52,8 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     ``sensor``: a robot driver's ``module:factory`` (:mod:`sslnbv.world.robot`) that
     captures the views instead of the simulator. ``settings``: ``KEY=VALUE`` overrides of
     any config field (``sslnbv train --set``, :func:`~sslnbv.learning.config.parse_settings`),
-    applied last; the checkpoint records the config trained with.
+    applied last; the checkpoint records the config trained with. ``actors``: SSL-NBV
+    with k robots feeding one learner (:mod:`~sslnbv.learning.actors`).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose sslnbv or pcnbv")
@@ -75,9 +77,12 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
             overrides["iterations"] = iterations
         ssl = apply_overrides(ssl_config(preset, key, **overrides),
                               parse_settings(SSLConfig, settings))
-        total, trainer = ssl.iterations, partial(train_sslnbv, ssl)
+        total, trainer = ssl.iterations, (partial(train_sslnbv, ssl) if actors is None
+                                          else partial(train_actors, ssl, actors))
         cycle_label = ssl.label
     else:
+        if actors is not None:
+            raise ValueError("--actors is a mode of online training: use --method sslnbv")
         if samples is not None:
             overrides["n_samples"] = samples
         off = apply_overrides(offline_config(preset, key, **overrides),
@@ -138,7 +143,12 @@ def prepare_run_dir(out_dir: Path, resume: bool, overwrite: bool, n_candidates: 
     ``n_candidates`` views; a run not resumed is replaced only with ``overwrite``."""
     held = [out_dir / name for name in RUN_FILES if (out_dir / name).exists()]
     if resume:
-        m = int(load_checkpoint(out_dir / CHECKPOINT_NAME)["n_candidates"])
+        ckpt = load_checkpoint(out_dir / CHECKPOINT_NAME)
+        if ckpt["extra"].get("actors"):
+            raise ValueError(f"{out_dir / CHECKPOINT_NAME} was trained with --actors, whose "
+                             f"robots' cycles in progress are not checkpointed: it cannot "
+                             f"be resumed; start a new run (or --init from it)")
+        m = int(ckpt["n_candidates"])
         if m != n_candidates:
             raise ValueError(f"{out_dir / CHECKPOINT_NAME} was trained on {m} candidate views, "
                              f"this scenario has {n_candidates}: resume with the run's "
