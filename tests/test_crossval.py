@@ -1,4 +1,4 @@
-"""``evaluate``'s worker pool (its default) gives what one process gives."""
+"""``evaluate``'s worker pool (its default) gives what one process gives; a rerun resumes."""
 
 from __future__ import annotations
 
@@ -20,3 +20,31 @@ def test_two_workers_give_the_cycles_of_one(tmp_path, small_s1, monkeypatch):
     one, two = (read_runs_csv(tmp_path / w / "runs.csv") for w in ("1", "2"))
     assert len(one) == 4 and one == two
     assert len({tuple(c) for c in one.values()}) > 1  # different cycles, not one repeated
+
+
+def test_a_rerun_runs_only_the_cycles_not_kept(tmp_path, small_s1):
+    from sslnbv.evaluation.journal import JOURNAL_NAME
+
+    config = EvalConfig(plants=("toy",), reps=4, seed=3, workers=1)
+    run_evaluation(small_s1, "random", tmp_path, config)
+    first = (tmp_path / "runs.csv").read_text()
+    journal = tmp_path / JOURNAL_NAME
+    lines = journal.read_text().splitlines()
+    assert len(lines) == 1 + 4  # the job, then a record per cycle
+    journal.write_text("\n".join(lines[:3]) + "\n" + lines[3][:40])  # killed mid-write
+    ran = []
+    run_evaluation(small_s1, "random", tmp_path, config, progress=lambda: ran.append(1))
+    assert len(ran) == 2  # the torn record and the missing one
+    assert _cycles(tmp_path / "runs.csv") == _cycles_text(first)
+    other = EvalConfig(plants=("toy",), reps=4, seed=4, workers=1)  # another job: afresh
+    run_evaluation(small_s1, "random", tmp_path, other, progress=lambda: ran.append(1))
+    assert len(ran) == 6
+
+
+def _cycles_text(text: str) -> list[list[str]]:
+    """Rows of a runs.csv text without its timing column (the last)."""
+    return [line.split(",")[:-1] for line in text.splitlines()]
+
+
+def _cycles(path) -> list[list[str]]:
+    return _cycles_text(path.read_text())

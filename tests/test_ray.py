@@ -1,5 +1,8 @@
-"""The Ray backend on a local Ray instance started here (2 CPUs, shared by the module):
-the same cycles as the local backend, a killed task run again, resumed results."""
+"""The Ray backends on a local Ray instance started here (2 CPUs, shared by the module):
+the same cycles as the local backend, a killed task run again, an experiment's planners
+as interleaved tasks, one Ray actor training the sequential network.
+
+Ray is the ``ray`` extra, which ``make test`` installs: these tests must run, not skip."""
 
 from __future__ import annotations
 
@@ -10,12 +13,14 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import torch
 
+from conftest import SMALL_CAMERA
 from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
+from sslnbv.learning.checkpoint import load_checkpoint
 from sslnbv.planners.base import register_planner
 from sslnbv.planners.simple import RandomPlanner
-
-ray = pytest.importorskip("ray", reason="the ray extra: pip install -e '.[ray]'")
+from sslnbv.world.scenarios import get_scenario
 
 
 @pytest.fixture(scope="module")
@@ -69,3 +74,50 @@ def test_a_killed_task_is_run_again(ray_instance, tmp_path, small_s1, monkeypatc
     run_evaluation(small_s1, "crash-once", tmp_path / "ray", replace(config, backend="ray"))
     assert (tmp_path / "killed").exists()  # a worker died ...
     assert cycles_of(tmp_path / "ray") == cycles_of(tmp_path / "local")  # ... nothing lost
+
+
+def test_one_ray_actor_trains_the_sequential_network(ray_instance, tmp_path, toy_objs):
+    from sslnbv.learning.actors import ActorConfig
+    from sslnbv.learning.train import train_method
+
+    world = replace(get_scenario("s1"), camera=SMALL_CAMERA, plants=tuple(toy_objs),
+                    folds=((toy_objs[0],),))
+    options = {"preset": "tiny", "iterations": 12, "plants": tuple(toy_objs), "seed": 1}
+    seq = train_method("sslnbv", world, tmp_path / "seq", **options)
+    one = train_method("sslnbv", world, tmp_path / "k1", **options,
+                       actors=ActorConfig(1, backend="ray"))
+    a, b = (load_checkpoint(r["checkpoint"])["model"] for r in (seq, one))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    two = train_method("sslnbv", world, tmp_path / "k2", **options,
+                       actors=ActorConfig(2, backend="ray"))
+    assert two["iterations"] == 12 and two["annotations"] == 12
+    with open(tmp_path / "k2" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["actor"] for r in rows] == ["0", "1"] * 6
+    assert max(int(r["staleness"]) for r in rows) == 1  # one update between the two
+
+
+def test_an_experiment_on_ray_gives_the_local_results(ray_instance, tmp_path, toy_objs,
+                                                       monkeypatch):
+    from sslnbv.evaluation import experiment
+
+    budget = replace(experiment.BUDGETS["tiny"], methods=(), baselines=("random", "oracle"))
+    monkeypatch.setitem(experiment.BUDGETS, "tiny", budget)  # no training: the planners
+    world = replace(get_scenario("s1"), camera=SMALL_CAMERA, plants=tuple(toy_objs),
+                    folds=((toy_objs[0],), (toy_objs[1],)))
+    for backend in ("local", "ray"):
+        experiment.run_experiment("s1", tmp_path / backend, "tiny", scenario=world,
+                                  workers=1, backend=backend)
+    for planner in budget.baselines:
+        assert cycles_of(tmp_path / "ray" / "eval" / planner) == \
+            cycles_of(tmp_path / "local" / "eval" / planner)
+    assert "| oracle |" in (tmp_path / "ray" / "report.md").read_text()
+
+
+def test_without_ray_the_backend_says_how_to_install_it(monkeypatch):
+    from sslnbv.ray_support import check_backend
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if it were not installed
+    with pytest.raises(ValueError, match=r"pip install -e '\.\[ray\]'"):
+        check_backend("ray")
+    check_backend("local")
