@@ -51,8 +51,14 @@ def test_scan_gives_ig_and_rising_ratio(tmp_path):
     (("evaluate", "--planner", "nope", "--out", "{tmp}/x"), "unknown planner"),
     (("evaluate", "--planner", "sslnbv", "--plants", "toy", "--reps", "1", "--out", "{tmp}/x",
       "--checkpoint", "{tmp}/missing.pt"), "checkpoint"),
+    (("evaluate", "--planner", "random", "--backend", "spark", "--out", "{tmp}/x"),
+     "--backend must be one of local, ray"),
+    (("train", "--method", "pcnbv", "--actors", "2", "--out", "{tmp}/t"), "--method sslnbv"),
+    (("sweep", "{tmp}/missing.toml", "--out", "{tmp}/s"), "missing.toml"),
+    (("sweep", "{tmp}/grid.toml", "--out", "{tmp}/s"), "SweepSpec has no field(s) ['budget']"),
 ])
 def test_bad_input_gives_one_clear_error(args, message, tmp_path):
+    (tmp_path / "grid.toml").write_text('method = ["random"]\nbudget = "tiny"\n')
     code, out = invoke(*(a.format(tmp=tmp_path) for a in args))
     assert code == 2
     assert message in out and "Traceback" not in out
@@ -86,6 +92,14 @@ def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs):
                        "--plants", toy_objs[0], "--reps", "2", "--out", tmp_path / "e", "--json")
     assert code == 0, out
     assert json_of(out)["planner"] == "sslnbv"
+
+
+def test_train_with_two_actors_in_turn(tmp_path, toy_objs):
+    code, out = invoke("train", "--preset", "tiny", "--iterations", "6", "--plants",
+                       ",".join(toy_objs), "--actors", "2", "--out", tmp_path, "--json")
+    assert code == 0, out
+    assert json_of(out)["annotations"] == 6
+    assert "staleness" in (tmp_path / "metrics.csv").read_text().splitlines()[0]
 
 
 def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):

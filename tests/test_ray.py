@@ -121,3 +121,26 @@ def test_without_ray_the_backend_says_how_to_install_it(monkeypatch):
     with pytest.raises(ValueError, match=r"pip install -e '\.\[ray\]'"):
         check_backend("ray")
     check_backend("local")
+
+
+def test_a_sweep_on_ray_gives_one_table_against_its_baseline(ray_instance, tmp_path,
+                                                             toy_objs):
+    from sslnbv.evaluation.sweep import read_spec, run_sweep
+
+    spec_file = tmp_path / "grid.toml"
+    spec_file.write_text('method = ["random", "predefined", "sslnbv"]\nbaseline = "random"\n'
+                         'preset = "tiny"\nseed = [0, 1]\nreps = 3\niterations = 8\n')
+    world = replace(get_scenario("s1"), camera=SMALL_CAMERA, plants=tuple(toy_objs),
+                    folds=((toy_objs[0],), (toy_objs[1],)))
+    spec = read_spec(spec_file)
+    table = run_sweep(spec, tmp_path / "out", "ray", scenarios={"s1": world})
+    rows = [line for line in table.read_text().splitlines() if line.startswith("| s1 |")]
+    assert len(rows) == 6  # 3 methods x 2 seeds
+    assert sum("(reference)" in r for r in rows) == 2  # random, once per seed
+    assert all(r.count("p = ") == 2 for r in rows if "| random |" not in r)
+    run = tmp_path / "out" / "s1" / "share" / "seed1" / "train" / "sslnbv-tiny" / "fold2"
+    assert load_checkpoint(run / "checkpoint.pt")["iteration"] == 8
+    # the same cycles as an evaluation of its own with the seed of the point
+    run_evaluation(world, "predefined", tmp_path / "alone", EvalConfig(reps=3, seed=1))
+    assert cycles_of(tmp_path / "alone") == \
+        cycles_of(tmp_path / "out" / "s1" / "share" / "seed1" / "predefined")

@@ -391,6 +391,28 @@ def experiment(
 
 
 @command
+def sweep(
+    spec: Path = typer.Argument(..., help="The grid: a TOML file of scenario, method, label, "
+                                "preset and seed lists and the protocol (README, 'Running "
+                                "at scale')."),
+    out: Path = typer.Option(..., help="Sweep directory; ends in sweep.md and sweep.json."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
+    workers: int = typer.Option(0, help="--backend local: worker processes (0: all cores)."),
+) -> None:
+    """Train and evaluate a grid of (scenario, method, label, preset, seed): one table with
+    paired tests against the spec's baseline; a rerun into --out resumes."""
+    from sslnbv.evaluation.sweep import read_spec, run_sweep
+    from sslnbv.ray_support import check_backend
+
+    _validate(out_dir=out, workers=(workers, 0))
+    check_backend(backend)
+    table = run_sweep(read_spec(spec), out, backend, ray_address, workers or None)
+    console.print(table.read_text())
+    console.print(f"table written to {table}")
+
+
+@command
 def demo(
     out: Path = typer.Option(Path("demo-out"), help="Where the report goes."),
     seed: int = typer.Option(0, help="Seed of the cycles and the fine-tuning."),

@@ -38,6 +38,11 @@ class Backend(Protocol):
         """Run every episode of ``batches``, calling ``done`` as each one finishes."""
         ...
 
+    def map(self, fn: Callable[..., Any], calls: list[tuple]) -> list[Any]:
+        """``[fn(*args) for args in calls]``, the calls in parallel where the backend can
+        (each a Ray task); results in the order of ``calls``."""
+        ...
+
 
 @dataclass(frozen=True)
 class LocalBackend:
@@ -50,6 +55,9 @@ class LocalBackend:
         for i, b in enumerate(batches):
             run_episodes(b.factory, b.planner, b.episodes, b.planner_kwargs, self.workers,
                          on_record=partial(done, i))
+
+    def map(self, fn: Callable[..., Any], calls: list[tuple]) -> list[Any]:
+        return [fn(*args) for args in calls]
 
 
 def get_backend(name: str = "local", workers: int | None = None,

@@ -55,20 +55,23 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
     return rows
 
 
-def comparison_markdown(rows: list[dict], against_name: str) -> str:
-    """A markdown table of :func:`comparison_rows` (differences: ``against`` minus row)."""
+def comparison_markdown(rows: list[dict], against_name: str,
+                        columns: tuple[str, ...] = ()) -> str:
+    """A markdown table of :func:`comparison_rows` (differences: ``against`` minus row);
+    ``columns``: keys of the rows shown first (a sweep's scenario, seed, ...)."""
     views = "/".join(str(v) for v in REPORT_VIEWS)
-    lines = [f"| planner | R after {views} views | views to 0.8 / 0.9 | AUC | "
-             f"{against_name} - planner: AUC (95 % CI), p | R(final), p |",
-             "|---|---|---|---|---|---|"]
+    lines = [f"| {''.join(f'{c} | ' for c in columns)}planner | R after {views} views | "
+             f"views to 0.8 / 0.9 | AUC | {against_name} - planner: AUC (95 % CI), p | "
+             f"R(final), p |", "|---" * (6 + len(columns)) + "|"]
     for row in rows:
+        lead = "".join(f"{row[c]} | " for c in columns)
         s, p = row["summary"], row["paired"]
         r = s["recon_ratio_mean"]
         at = " / ".join(f"{r[v - 1]:.3f}" for v in REPORT_VIEWS if v <= len(r))
         diff = ("(reference)", "") if p is None else (
             f"{p['d_auc']:+.3f} ± {p['d_auc_ci95']:.3f}, p = {p['p_auc']:.2g}",
             f"{p['d_final']:+.3f}, p = {p['p_final']:.2g}")
-        lines.append(f"| {row['name']} | {at} | {views_to_text(s, 0.8)} / "
+        lines.append(f"| {lead}{row['name']} | {at} | {views_to_text(s, 0.8)} / "
                      f"{views_to_text(s, 0.9)} | {s['auc']:.3f} | {diff[0]} | {diff[1]} |")
     return "\n".join(lines) + "\n\nDifferences are paired over the same cycles; p: two-sided " \
         "paired t-test.\n"

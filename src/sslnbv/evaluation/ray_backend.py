@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import uuid
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,6 +60,13 @@ class RayBackend:
         finally:
             for ref in pending:  # an error, or Ctrl-C: stop what is left
                 ray.cancel(ref, force=True)
+
+
+    def map(self, fn: Callable[..., Any], calls: list[tuple]) -> list[Any]:
+        """Each call a Ray task of one CPU (a training run, say), retried like a cycle."""
+        ray = init_ray(self.address)
+        task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(fn)
+        return ray.get([task.remote(*args) for args in calls])
 
 
 def _episode_task(factory_ref: list, key: str, planner_name: str, planner: PlannerFactory,
