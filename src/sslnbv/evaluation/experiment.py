@@ -7,6 +7,9 @@
 * ``rw``: simulated noisy captures collected as a dataset, the S1 networks fine-tuned on
   it and every planner replayed on it (Q4, Fig. 10, Fig. 11).
 
+On ``backend="ray"`` each fold's training is a Ray task, and then every planner's cycles
+are (:mod:`~sslnbv.evaluation.ray_backend`).
+
 Every report pairs each planner with SSL-NBV on the same cycles (AUC and R(final):
 difference, 95 % CI, two-sided paired t-test), and runs Voxel-NBV both as the authors did
 (``voxel-grid``) and as ours (``voxel``).
@@ -25,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from sslnbv.evaluation.backends import Backend, get_backend
 from sslnbv.evaluation.compare import comparison_markdown, comparison_rows
 from sslnbv.evaluation.crossval import (
     EvalConfig,
@@ -168,7 +172,9 @@ def _folds(scenario: Scenario, b: Budget) -> tuple[int, ...]:
 
 
 def _s1(scenario, b, out, seed, execution, init) -> dict:
-    trained = {k: _train_pair(scenario, b, out, k, seed) for k in _folds(scenario, b)}
+    folds = _folds(scenario, b)
+    trained = dict(zip(folds, _backend(execution).map(
+        _train_pair, [(scenario, b, out, k, seed) for k in folds]), strict=True))
     tmpl = {m: out / "fold{fold}" / m / "checkpoint.pt" for m in b.methods}
     summaries = _evaluate_all(scenario, b, out, seed, execution, tmpl)
     learning_curve(out, _folds(scenario, b)[0], out / "learning_curve.png")
@@ -213,16 +219,23 @@ def _s1_checkpoints(out: Path, b: Budget, seed: int, init: Path | None) -> dict[
     return {m: out / "s1" / "fold1" / m / "checkpoint.pt" for m in ("sslnbv", "pcnbv")}
 
 
-def _finetune(scenario, b, out, seed, base: dict[str, Path], methods: tuple[str, ...],
-              dataset=None) -> dict:
-    return {k: _train_fold(scenario, b, {m: out / f"fold{k}" / f"{m}-finetuned" for m in methods},
-                           k, seed, base, dataset) for k in _folds(scenario, b)}
+def _finetune(scenario, b, out, seed, execution, base: dict[str, Path],
+              methods: tuple[str, ...], dataset=None) -> dict:
+    folds = _folds(scenario, b)
+    calls = [(scenario, b, {m: out / f"fold{k}" / f"{m}-finetuned" for m in methods}, k, seed,
+              base, dataset) for k in folds]
+    return dict(zip(folds, _backend(execution).map(_train_fold, calls), strict=True))
+
+
+def _backend(execution: dict[str, Any]) -> Backend:
+    """The backend of ``execution``: each fold's training runs one of its tasks."""
+    return get_backend(execution["backend"], execution["workers"], execution["ray_address"])
 
 
 def _s2(scenario, b, out, seed, execution, init) -> dict:
     base = _s1_checkpoints(out, b, seed, init)
     # Fig. 9: only SSL-NBV adapts online; PC-NBV would need S2's ground truth.
-    trained = _finetune(scenario, b, out, seed, base, ("sslnbv",))
+    trained = _finetune(scenario, b, out, seed, execution, base, ("sslnbv",))
     learned = {"sslnbv:s1-only": base["sslnbv"], "pcnbv:s1-only": base["pcnbv"],
                "sslnbv:fine-tuned": out / "fold{fold}" / "sslnbv-finetuned" / "checkpoint.pt"}
     return {"summaries": _evaluate_all(scenario, b, out, seed, execution, learned),
@@ -241,7 +254,8 @@ def _rw(scenario, b, out, seed, execution, init) -> dict:
                    for p in scenario.plants for pl in scenario.placements()}
         collect_dataset(dataset, scenario, sources)
     base = _s1_checkpoints(out, b, seed, init)
-    trained = _finetune(scenario, b, out, seed, base, ("sslnbv", "pcnbv"), dataset)
+    trained = _finetune(scenario, b, out, seed, execution, base, ("sslnbv", "pcnbv"),
+                        dataset)
     learned = {m: out / "fold{fold}" / f"{m}-finetuned" / "checkpoint.pt"
                for m in ("sslnbv", "pcnbv")}
     summaries = _evaluate_all(scenario, b, out, seed, execution, learned, dataset)

@@ -41,12 +41,12 @@ class RayBackend:
     address: str | None = None
 
     def run(self, batches: list[EpisodeBatch], done: Done) -> None:
+        if any(b.factory.sensor is not None for b in batches):
+            raise ValueError("a robot sensor runs in one process: use --backend local")
         ray = init_ray(self.address)
         task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_episode_task)
         owner: dict[Any, int] = {}
         for i, b in enumerate(batches):
-            if b.factory.sensor is not None:
-                raise ValueError("a robot sensor runs in one process: use --backend local")
             # In a list, so that Ray does not fetch the factory for every task: a worker
             # fetches it once per batch (see _episode_task).
             spec = ([ray.put(b.factory)], uuid.uuid4().hex, b.planner,

@@ -332,7 +332,9 @@ def _begin_cycle(run: OnlineRun, env_factory: EnvFactory) -> None:
 
 
 def start_run(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
-           init_checkpoint: str | Path | None, device: torch.device) -> OnlineRun:
+              init_checkpoint: str | Path | None, device: torch.device) -> OnlineRun:
+    """A new run: network (or ``init_checkpoint``'s), optimiser, empty buffer, generators
+    from ``rng_seed`` and the first cycle."""
     rngs, torch_gen, val_seed = make_rngs(rng_seed)
     cycle_seed = int(rngs["env"].integers(2**63))
     cycle = env_factory(np.random.default_rng(cycle_seed))
@@ -348,9 +350,9 @@ def start_run(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
     optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_updates,
                                           cfg.lr_gamma)
     state = cycle.reset(int(rngs["env"].integers(m)))
-    return OnlineRun(net, optimizer, scheduler, ReplayBuffer(cfg.buffer_size, net.cfg.n_points, m),
-                rngs, torch_gen, rng_seed, val_seed, cycle, state, cycle_seed, n_cycles=1,
-                epsilon=cfg.eps_ini)
+    buffer = ReplayBuffer(cfg.buffer_size, net.cfg.n_points, m)
+    return OnlineRun(net, optimizer, scheduler, buffer, rngs, torch_gen, rng_seed, val_seed,
+                     cycle, state, cycle_seed, n_cycles=1, epsilon=cfg.eps_ini)
 
 
 def _resume(cfg: SSLConfig, env_factory: EnvFactory, out_dir: Path,
@@ -361,9 +363,9 @@ def _resume(cfg: SSLConfig, env_factory: EnvFactory, out_dir: Path,
     cycle, state = replay_cycle(env_factory, extra["cycle_seed"], extra["history"],
                                 extra["cycle_ig"])
     return OnlineRun(net, optimizer, scheduler, buffer, rngs, torch_gen, extra["rng_seed"],
-                extra["val_seed"], cycle, state, extra["cycle_seed"], ckpt["iteration"],
-                extra["n_cycles"], ckpt["annotations"], ckpt["epsilon"], ckpt["wall_time_s"],
-                provenance=ckpt.get("provenance", {}))
+                     extra["val_seed"], cycle, state, extra["cycle_seed"], ckpt["iteration"],
+                     extra["n_cycles"], ckpt["annotations"], ckpt["epsilon"],
+                     ckpt["wall_time_s"], provenance=ckpt.get("provenance", {}))
 
 
 def restore_training(out_dir: Path, method: str, cfg: Any, lr_step: int, capacity: int,
@@ -417,6 +419,7 @@ def replay_cycle(env_factory: EnvFactory, cycle_seed: int, history: list[int],
 
 
 def run_payload(run: OnlineRun, cfg: SSLConfig) -> dict[str, Any]:
+    """The checkpoint of an online run (:mod:`~sslnbv.learning.checkpoint`)."""
     return {
         "format": FORMAT_VERSION, "method": "sslnbv", "n_candidates": run.net.n_candidates,
         "network_config": config_dict(run.net.cfg), "train_config": config_dict(cfg),
