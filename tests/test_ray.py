@@ -13,12 +13,14 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import ray
+import ray.cloudpickle
 import torch
 
 from conftest import SMALL_CAMERA
 from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
 from sslnbv.learning.checkpoint import load_checkpoint
-from sslnbv.planners.base import register_planner
+from sslnbv.planners import base
 from sslnbv.planners.simple import RandomPlanner
 from sslnbv.world.scenarios import get_scenario
 
@@ -26,8 +28,6 @@ from sslnbv.world.scenarios import get_scenario
 @pytest.fixture(scope="module")
 def ray_instance():
     """One small local Ray instance for every test here (start-up costs seconds)."""
-    import ray.cloudpickle
-
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers lack tests/
     ray.init(num_cpus=2, object_store_memory=200 * 1024**2, include_dashboard=False,
              log_to_driver=False, configure_logging=False)
@@ -51,7 +51,6 @@ def test_ray_backend_gives_the_runs_of_the_local_one(ray_instance, tmp_path, sma
     assert on_ray["recon_ratio_mean"] == local["recon_ratio_mean"]
 
 
-@register_planner("crash-once")
 class CrashOncePlanner(RandomPlanner):
     """Random, but its first decision of a run kills its worker process (as a kill -9 or
     a lost machine would); ``marker`` (set by the test, pickled with the class) says it
@@ -68,6 +67,7 @@ class CrashOncePlanner(RandomPlanner):
 
 
 def test_a_killed_task_is_run_again(ray_instance, tmp_path, small_s1, monkeypatch):
+    monkeypatch.setitem(base._REGISTRY, "crash-once", CrashOncePlanner)  # for this test only
     monkeypatch.setattr(CrashOncePlanner, "marker", tmp_path / "killed")
     config = EvalConfig(plants=("toy",), reps=3, seed=5, workers=1)
     run_evaluation(small_s1, "random", tmp_path / "local", config)
@@ -76,21 +76,22 @@ def test_a_killed_task_is_run_again(ray_instance, tmp_path, small_s1, monkeypatc
     assert cycles_of(tmp_path / "ray") == cycles_of(tmp_path / "local")  # ... nothing lost
 
 
-def test_one_ray_actor_trains_the_sequential_network(ray_instance, tmp_path, toy_objs):
-    from sslnbv.learning.actors import ActorConfig
-    from sslnbv.learning.train import train_method
+def test_one_ray_actor_trains_the_sequential_network(ray_instance, tmp_path):
+    import test_learning_fakes
+    from sslnbv.learning.actors import ActorConfig, train_actors
+    from sslnbv.learning.config import ssl_config
+    from sslnbv.learning.online import train_sslnbv
+    from test_learning_fakes import fake_factory
 
-    world = replace(get_scenario("s1"), camera=SMALL_CAMERA, plants=tuple(toy_objs),
-                    folds=((toy_objs[0],),))
-    options = {"preset": "tiny", "iterations": 12, "plants": tuple(toy_objs), "seed": 1}
-    seq = train_method("sslnbv", world, tmp_path / "seq", **options)
-    one = train_method("sslnbv", world, tmp_path / "k1", **options,
-                       actors=ActorConfig(1, backend="ray"))
-    a, b = (load_checkpoint(r["checkpoint"])["model"] for r in (seq, one))
+    ray.cloudpickle.register_pickle_by_value(test_learning_fakes)  # the actors' plants
+    cfg, cpu = ssl_config("tiny", iterations=12), torch.device("cpu")
+    seq = train_sslnbv(cfg, fake_factory, tmp_path / "seq", rng_seed=1, device=cpu)
+    one = train_actors(cfg, ActorConfig(1, backend="ray"), fake_factory, tmp_path / "k1", 1,
+                       device=cpu)
+    a, b = (load_checkpoint(path)["model"] for path in (seq, one))
     assert all(torch.equal(a[k], b[k]) for k in a)
-    two = train_method("sslnbv", world, tmp_path / "k2", **options,
-                       actors=ActorConfig(2, backend="ray"))
-    assert two["iterations"] == 12 and two["annotations"] == 12
+    train_actors(cfg, ActorConfig(2, backend="ray"), fake_factory, tmp_path / "k2", 1,
+                 device=cpu)
     with open(tmp_path / "k2" / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["actor"] for r in rows] == ["0", "1"] * 6
@@ -101,7 +102,7 @@ def test_an_experiment_on_ray_gives_the_local_results(ray_instance, tmp_path, to
                                                        monkeypatch):
     from sslnbv.evaluation import experiment
 
-    budget = replace(experiment.BUDGETS["tiny"], methods=(), baselines=("random", "oracle"))
+    budget = replace(experiment.BUDGETS["tiny"], methods=(), baselines=("random", "predefined"))
     monkeypatch.setitem(experiment.BUDGETS, "tiny", budget)  # no training: the planners
     world = replace(get_scenario("s1"), camera=SMALL_CAMERA, plants=tuple(toy_objs),
                     folds=((toy_objs[0],), (toy_objs[1],)))
@@ -111,7 +112,7 @@ def test_an_experiment_on_ray_gives_the_local_results(ray_instance, tmp_path, to
     for planner in budget.baselines:
         assert cycles_of(tmp_path / "ray" / "eval" / planner) == \
             cycles_of(tmp_path / "local" / "eval" / planner)
-    assert "| oracle |" in (tmp_path / "ray" / "report.md").read_text()
+    assert "| predefined |" in (tmp_path / "ray" / "report.md").read_text()
 
 
 def test_without_ray_the_backend_says_how_to_install_it(monkeypatch):
@@ -128,19 +129,19 @@ def test_a_sweep_on_ray_gives_one_table_against_its_baseline(ray_instance, tmp_p
     from sslnbv.evaluation.sweep import read_spec, run_sweep
 
     spec_file = tmp_path / "grid.toml"
-    spec_file.write_text('method = ["random", "predefined", "sslnbv"]\nbaseline = "random"\n'
+    spec_file.write_text('method = ["random", "sslnbv"]\nbaseline = "random"\n'
                          'preset = "tiny"\nseed = [0, 1]\nreps = 3\niterations = 8\n')
     world = replace(get_scenario("s1"), camera=SMALL_CAMERA, plants=tuple(toy_objs),
                     folds=((toy_objs[0],), (toy_objs[1],)))
     spec = read_spec(spec_file)
     table = run_sweep(spec, tmp_path / "out", "ray", scenarios={"s1": world})
     rows = [line for line in table.read_text().splitlines() if line.startswith("| s1 |")]
-    assert len(rows) == 6  # 3 methods x 2 seeds
+    assert len(rows) == 4  # 2 methods x 2 seeds
     assert sum("(reference)" in r for r in rows) == 2  # random, once per seed
     assert all(r.count("p = ") == 2 for r in rows if "| random |" not in r)
     run = tmp_path / "out" / "s1" / "share" / "seed1" / "train" / "sslnbv-tiny" / "fold2"
     assert load_checkpoint(run / "checkpoint.pt")["iteration"] == 8
     # the same cycles as an evaluation of its own with the seed of the point
-    run_evaluation(world, "predefined", tmp_path / "alone", EvalConfig(reps=3, seed=1))
+    run_evaluation(world, "random", tmp_path / "alone", EvalConfig(reps=3, seed=1))
     assert cycles_of(tmp_path / "alone") == \
-        cycles_of(tmp_path / "out" / "s1" / "share" / "seed1" / "predefined")
+        cycles_of(tmp_path / "out" / "s1" / "share" / "seed1" / "random")

@@ -399,15 +399,23 @@ def sweep(
     backend: str = typer.Option("local", help=BACKEND_HELP),
     ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
     workers: int = typer.Option(0, help="--backend local: worker processes (0: all cores)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the table's rows as JSON."),
 ) -> None:
     """Train and evaluate a grid of (scenario, method, label, preset, seed): one table with
-    paired tests against the spec's baseline; a rerun into --out resumes."""
+    paired tests against the spec's baseline; a rerun into --out resumes. The seeds are
+    the spec's `seed` list."""
+    import json
+
     from sslnbv.evaluation.sweep import read_spec, run_sweep
     from sslnbv.ray_support import check_backend
 
     _validate(out_dir=out, workers=(workers, 0))
     check_backend(backend)
     table = run_sweep(read_spec(spec), out, backend, ray_address, workers or None)
+    if json_out:
+        emit_json({"table": str(table),
+                   "rows": json.loads((table.parent / "sweep.json").read_text())})
+        return
     console.print(table.read_text())
     console.print(f"table written to {table}")
 
