@@ -117,6 +117,7 @@ class EvalJob:
     """The episodes not done yet, one batch per fold (each fold its own checkpoint)."""
     journal: Journal
     wall_time_s: float = 0.0
+    """Wall time of its cycles: with other jobs interleaved, the share that ended in its."""
 
 
 def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
@@ -162,7 +163,9 @@ def _job_key(scenario: Scenario, planner: str, config: EvalConfig,
     ckpts = {str(k): _checksum(_fold_checkpoint(config, k)) for k in sets} \
         if config.checkpoint else None
     world = hashlib.sha256(repr(scenario).encode()).hexdigest()
-    return {"scenario": world, "planner": planner, "label": label,
+    from sslnbv.learning.train import git_commit
+
+    return {"scenario": world, "code": git_commit(), "planner": planner, "label": label,
             "seed": config.seed, "folds": {str(k): list(v) for k, v in sets.items()},
             "checkpoints": ckpts, "dataset": str(config.dataset), "units": config.units,
             "device": config.device, "sensor": config.sensor}
@@ -182,15 +185,16 @@ def run_jobs(jobs: list[EvalJob], config: EvalConfig, description: str,
 
     batches = [(job, b) for job in jobs for b in job.batches]
     backend = get_backend(config.backend, config.workers, config.ray_address)
-    t0 = time.perf_counter()
+    clock = [time.perf_counter()]
     with progress_bar(description, sum(len(b.episodes) for _, b in batches)) as bar:
         def done(i: int, record: CycleRecord) -> None:
-            batches[i][0].journal.append(record)
+            job, now = batches[i][0], time.perf_counter()
+            job.journal.append(record)
+            job.wall_time_s += now - clock[0]  # the wall time up to each of its cycles
+            clock[0] = now
             (progress or bar)()
 
         backend.run([b for _, b in batches], done)
-    for job in jobs:
-        job.wall_time_s = round(time.perf_counter() - t0, 2)
 
 
 def finish_evaluation(job: EvalJob) -> dict:
@@ -198,7 +202,7 @@ def finish_evaluation(job: EvalJob) -> dict:
     config = job.config
     records = [job.journal.done[e] for e in job.episodes]
     extra = {"folds": list(job.sets), "test_plants": [list(s) for s in job.sets.values()],
-             "wall_time_s": job.wall_time_s, "seed": config.seed,
+             "wall_time_s": round(job.wall_time_s, 2), "seed": config.seed,
              "checkpoint": str(config.checkpoint) if config.checkpoint else None,
              "ig_label": job.label, "dataset": str(config.dataset) if config.dataset else None}
     return write_results(job.out_dir, records, job.scenario.name, job.planner, extra)
