@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -51,8 +52,14 @@ def test_scan_gives_ig_and_rising_ratio(tmp_path):
     (("evaluate", "--planner", "nope", "--out", "{tmp}/x"), "unknown planner"),
     (("evaluate", "--planner", "sslnbv", "--plants", "toy", "--reps", "1", "--out", "{tmp}/x",
       "--checkpoint", "{tmp}/missing.pt"), "checkpoint"),
+    (("evaluate", "--planner", "random", "--backend", "spark", "--out", "{tmp}/x"),
+     "--backend must be one of local, ray"),
+    (("train", "--method", "pcnbv", "--actors", "2", "--out", "{tmp}/t"), "--method sslnbv"),
+    (("sweep", "{tmp}/missing.toml", "--out", "{tmp}/s"), "missing.toml"),
+    (("sweep", "{tmp}/grid.toml", "--out", "{tmp}/s"), "SweepSpec has no field(s) ['budget']"),
 ])
 def test_bad_input_gives_one_clear_error(args, message, tmp_path):
+    (tmp_path / "grid.toml").write_text('method = ["random"]\nbudget = "tiny"\n')
     code, out = invoke(*(a.format(tmp=tmp_path) for a in args))
     assert code == 2
     assert message in out and "Traceback" not in out
@@ -88,6 +95,14 @@ def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs):
     assert json_of(out)["planner"] == "sslnbv"
 
 
+def test_train_with_two_actors_in_turn(tmp_path, toy_objs):
+    code, out = invoke("train", "--preset", "tiny", "--iterations", "6", "--plants",
+                       ",".join(toy_objs), "--actors", "2", "--out", tmp_path, "--json")
+    assert code == 0, out
+    assert json_of(out)["annotations"] == 6
+    assert "staleness" in (tmp_path / "metrics.csv").read_text().splitlines()[0]
+
+
 def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
     from sslnbv.evaluation.experiment import run_experiment
 
@@ -109,16 +124,21 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
     assert (tmp_path / "fold1" / "sslnbv" / f"checkpoint-{a_ssl}.pt").is_file()
     assert f"| 0.020 | {a_ssl} |" in text and "training stops" in text
 
-    # a rerun resumes by stage: nothing finished is trained or evaluated again ...
-    finished = [tmp_path / "fold1" / m / "checkpoint.pt" for m in ("sslnbv", "pcnbv")] + [
-        tmp_path / "eval" / p / "summary.json" for p in ("random", "sslnbv", "pcnbv")]
-    stamps = [p.stat().st_mtime_ns for p in finished]
-    (tmp_path / "eval" / "oracle" / "summary.json").unlink()  # ... but what is missing is
+    # a rerun resumes: nothing finished is trained again, no kept cycle is run again ...
+    ckpts = [tmp_path / "fold1" / m / "checkpoint.pt" for m in ("sslnbv", "pcnbv")]
+    stamps = [p.stat().st_mtime_ns for p in ckpts]
+    kept = [tmp_path / "eval" / p / name for p in ("random", "sslnbv", "pcnbv")
+            for name in ("records.jsonl", "runs.csv")]
+    contents = [p.read_text() for p in kept]  # a cycle run again would have new timings
+    shutil.rmtree(tmp_path / "eval" / "oracle")  # ... but a missing evaluation is redone
     assert run_experiment("s1", tmp_path, "tiny", scenario=world).read_text() == text
-    assert [p.stat().st_mtime_ns for p in finished] == stamps
+    assert [p.stat().st_mtime_ns for p in ckpts] == stamps
+    assert [p.read_text() for p in kept] == contents
     assert (tmp_path / "eval" / "oracle" / "summary.json").is_file()
     run_experiment("s1", tmp_path, "tiny", scenario=world, force=True)  # --force redoes all
-    assert all(p.stat().st_mtime_ns > t for p, t in zip(finished, stamps, strict=True))
+    assert all(p.stat().st_mtime_ns > t for p, t in zip(ckpts, stamps, strict=True))
+    journals = [(p, c) for p, c in zip(kept, contents, strict=True) if p.suffix == ".jsonl"]
+    assert all(p.read_text() != c for p, c in journals)  # every cycle run afresh
 
 
 def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):

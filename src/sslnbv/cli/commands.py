@@ -20,6 +20,10 @@ SENSOR_HELP = ("A robot instead of the simulator: module:factory or file.py:fact
                "(README, 'Use it on your robot').")
 PLANNER_HELP = ("One of " + ", ".join(planner_names()) + " (sslnbv.planners: a planner "
                 "registered by name, or another package's entry point).")
+BACKEND_HELP = ("Where the cycles run: local (worker processes here) or ray (Ray tasks; "
+                "pip install -e '.[ray]'). Same results either way.")
+RAY_ADDRESS_HELP = ("--backend ray: the cluster to join, HOST:PORT or auto (the one "
+                    "`ray start` runs here); default RAY_ADDRESS, else a new local instance.")
 LABEL_HELP = ("IG label: share (Eq. 2, the paper's), count, log_count, growth "
               "(sslnbv.geometry.metrics).")
 
@@ -224,18 +228,24 @@ def evaluate(
     organ_weights: str | None = typer.Option(None, help="Weight captured points by organ "
                                              "in the IG label, e.g. fruit=5 (others 1; "
                                              "what ig-oracle maximises)."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
 ) -> None:
-    """Reconstruction cycles with one planner over the K-fold test sets."""
+    """Reconstruction cycles with one planner over the K-fold test sets; a rerun into
+    --out runs only the cycles not finished yet."""
     from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
+    from sslnbv.ray_support import check_backend
 
     _validate(units, out, reps=(reps, 1), workers=(workers, 0), seed=(seed, 0))
+    check_backend(backend)
     config = EvalConfig(
         checkpoint=checkpoint, folds=[int(f) for f in _csv(folds)] or None, reps=reps,
         plants=tuple(_csv(plants_)) or None, dataset=dataset, seed=seed,
         workers=workers or None, units=units, label=label,
         allow_seen_plants=allow_seen_plants, sensor=sensor, move_cost_per_m=move_cost,
         stop_gain_ratio=stop_gain_ratio, distance_budget_m=distance_budget,
-        organ_weights=_organ_weights(organ_weights))
+        organ_weights=_organ_weights(organ_weights), backend=backend,
+        ray_address=ray_address)
     summary = run_evaluation(_scenario(scenario, views_file), planner, out, config,
                              [Path(d) for d in _csv(compare)])
     if json_out:
@@ -391,11 +401,22 @@ def train(
                                               "OfflineConfig in sslnbv.learning.config), "
                                               "e.g. --set rho=0.9 --set network.knn=8; "
                                               "applied last, recorded in the checkpoint."),
+    actors: int = typer.Option(0, help="sslnbv: k robots, each with its own simulated "
+                               "plant, feeding one learner (0: the sequential loop; 1 is "
+                               "the same run through the actor machinery)."),
+    sync_every: int = typer.Option(1, help="--actors: rounds between refreshes of the "
+                                   "actors' weights (a round: one motion of each)."),
+    backend: str = typer.Option("local", help="--actors: local (the actors take turns "
+                                "here) or ray (one Ray actor each, in parallel)."),
+    ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
 ) -> None:
     """Train SSL-NBV online or PC-NBV offline on a fold's training plants."""
+    from sslnbv.learning.actors import ActorConfig
     from sslnbv.learning.train import train_method
 
-    _validate(units, iterations=(iterations, 1), samples=(samples, 1), seed=(seed, 0))
+    _validate(units, iterations=(iterations, 1), samples=(samples, 1), seed=(seed, 0),
+              actors=(actors, 0), sync_every=(sync_every, 1))
+    actor_config = ActorConfig(actors, sync_every, backend, ray_address) if actors else None
     if resume and overwrite:
         raise ValueError("--resume continues the run in --out, --overwrite replaces it: "
                          "choose one")
@@ -404,7 +425,7 @@ def train(
         iterations=iterations, preset=preset, init=init, resume=resume, out_dir=out,
         seed=seed, plants=tuple(_csv(plants_)) or None, dataset=dataset, samples=samples,
         units=units, label=label, precision=precision, overwrite=overwrite, sensor=sensor,
-        settings=settings or ())
+        settings=settings or (), actors=actor_config)
     if json_out:
         emit_json(result)
     else:
@@ -422,15 +443,49 @@ def experiment(
     init: Path | None = typer.Option(None, help="s2/rw: the S1 checkpoint to fine-tune "
                                     "(default: train S1 first at this budget)."),
     force: bool = typer.Option(False, help="Redo every stage; by default a rerun into the "
-                               "same --out resumes training runs and skips finished "
-                               "evaluations."),
+                               "same --out resumes training runs and evaluations (the "
+                               "cycles kept in each records.jsonl)."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
 ) -> None:
-    """Run a whole experiment of the paper: training, every planner, report.md."""
+    """Run a whole experiment of the paper: training, every planner, report.md; a rerun
+    into --out resumes from what it holds."""
     from sslnbv.evaluation.experiment import run_experiment
 
     _validate(out_dir=out, workers=(workers, 0), seed=(seed, 0))
-    report = run_experiment(name, out, budget, seed, workers or None, init, force=force)
+    report = run_experiment(name, out, budget, seed, workers or None, init,
+                            backend=backend, ray_address=ray_address, force=force)
     console.print(f"report written to {report}")
+
+
+@command
+def sweep(
+    spec: Path = typer.Argument(..., help="The grid: a TOML file of scenario, method, label, "
+                                "preset and seed lists and the protocol (README, 'Running "
+                                "at scale')."),
+    out: Path = typer.Option(..., help="Sweep directory; ends in sweep.md and sweep.json."),
+    backend: str = typer.Option("local", help=BACKEND_HELP),
+    ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
+    workers: int = typer.Option(0, help="--backend local: worker processes (0: all cores)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the table's rows as JSON."),
+) -> None:
+    """Train and evaluate a grid of (scenario, method, label, preset, seed): one table with
+    paired tests against the spec's baseline; a rerun into --out resumes. The seeds are
+    the spec's `seed` list."""
+    import json
+
+    from sslnbv.evaluation.sweep import read_spec, run_sweep
+    from sslnbv.ray_support import check_backend
+
+    _validate(out_dir=out, workers=(workers, 0))
+    check_backend(backend)
+    table = run_sweep(read_spec(spec), out, backend, ray_address, workers or None)
+    if json_out:
+        emit_json({"table": str(table),
+                   "rows": json.loads((table.parent / "sweep.json").read_text())})
+        return
+    console.print(table.read_text())
+    console.print(f"table written to {table}")
 
 
 @command

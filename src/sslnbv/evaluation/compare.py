@@ -95,15 +95,17 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
     return rows
 
 
-def comparison_markdown(rows: list[dict], against_name: str, what: str = "R") -> str:
+def comparison_markdown(rows: list[dict], against_name: str, what: str = "R",
+                        columns: tuple[str, ...] = ()) -> str:
     """A markdown table of :func:`comparison_rows` (differences: ``against`` minus row);
-    ``what`` names the compared curve."""
+    ``what`` names the compared curve, ``columns``: keys of the rows shown first (a
+    sweep's scenario, seed, ...)."""
     views = "/".join(str(v) for v in REPORT_VIEWS)
-    lines = [f"| planner | {what} after {views} views | views to 0.8 / 0.9 | AUC | "
-             f"{against_name} - planner: AUC (95 % CI), p | R(final), p | views used, "
-             "distance (m), p |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [f"| {''.join(f'{c} | ' for c in columns)}planner | {what} after {views} views | "
+             f"views to 0.8 / 0.9 | AUC | {against_name} - planner: AUC (95 % CI), p | "
+             "R(final), p | views used, distance (m), p |", "|---" * (7 + len(columns)) + "|"]
     for row in rows:
+        lead = "".join(f"{row[c]} | " for c in columns)
         s, p, move = row["summary"], row["paired"], row.get("travel")
         r = s["recon_ratio_mean"]
         at = " / ".join(f"{r[v - 1]:.3f}" for v in REPORT_VIEWS if v <= len(r))
@@ -112,7 +114,7 @@ def comparison_markdown(rows: list[dict], against_name: str, what: str = "R") ->
             f"{p['d_final']:+.3f}, p = {p['p_final']:.2g}")
         used = "-" if move is None else f"{move['views_used']:.1f}, {move['distance_m']:.2f}" + (
             "" if p is None else f", p = {move['p_distance']:.2g}")
-        lines.append(f"| {row['name']} | {at} | {views_to_text(s, 0.8)} / "
+        lines.append(f"| {lead}{row['name']} | {at} | {views_to_text(s, 0.8)} / "
                      f"{views_to_text(s, 0.9)} | {s['auc']:.3f} | {diff[0]} | {diff[1]} | "
                      f"{used} |")
     return "\n".join(lines) + "\n\nDifferences are paired over the same cycles; p: two-sided " \

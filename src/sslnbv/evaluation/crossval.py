@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -10,13 +11,15 @@ from pathlib import Path
 from typing import Any
 
 from sslnbv.env.factory import CycleFactory
+from sslnbv.evaluation.backends import EpisodeBatch, get_backend
 from sslnbv.evaluation.harness import (
     CycleRecord,
+    Episode,
     StopRule,
     plan_episodes,
-    run_episodes,
     write_results,
 )
+from sslnbv.evaluation.journal import JOURNAL_NAME, Journal
 from sslnbv.learning.checkpoint import checkpoint_label, load_checkpoint
 from sslnbv.planners.base import check_planner
 from sslnbv.world.dataset import read_dataset_meta
@@ -86,10 +89,15 @@ class EvalConfig:
     organ_weights: dict[str, float] | None = None
     """Weight of a captured point in the IG label by its organ, e.g. ``{"fruit": 5}``
     (others 1): what ``ig-oracle`` maximises (and the ``label`` column measures)."""
-    reuse: bool = False
-    """Return the result already in the output directory instead of running again, where
-    it is this planner's with the same checkpoint, folds, cycles, seed and label (how
-    ``sslnbv experiment`` skips the stages a previous run finished)."""
+    backend: str = "local"
+    """Where the cycles run: ``local`` (a process pool of ``workers``) or ``ray`` (a Ray
+    task each, :mod:`sslnbv.evaluation.ray_backend`); the results are the same."""
+    ray_address: str | None = None
+    """The Ray cluster of ``backend="ray"`` (``HOST:PORT`` or ``auto``; default: a local
+    instance)."""
+    redo: bool = False
+    """Discard the cycles kept in the output directory (``records.jsonl``) and run them
+    all again, even where they answer the same question (``sslnbv experiment --force``)."""
 
     @property
     def stop(self) -> StopRule:
@@ -109,12 +117,40 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
     """Run ``config.reps`` cycles per fold and write the results (``summary.json``,
     ``runs.csv``, ``recon_ratio.png``; with ``compare``, ``compare.png`` of these and
     the other result directories). ``progress()`` is called after each cycle (default:
-    a progress bar)."""
-    from sslnbv.progress import progress_bar
+    a progress bar). Cycles are kept as they finish (:mod:`~sslnbv.evaluation.journal`):
+    a rerun into ``out_dir`` runs only the ones missing."""
+    job = prepare_evaluation(scenario, planner, out_dir, config)
+    run_jobs([job], config, f"{planner} on {scenario.name}", progress)
+    summary = finish_evaluation(job)
+    if compare:
+        from sslnbv.evaluation.figures import plot_recon_curves
 
+        plot_recon_curves([summary, *load_summaries(compare)], Path(out_dir) / "compare.png")
+    return summary
+
+
+@dataclass
+class EvalJob:
+    """One planner's evaluation, prepared: its episodes in batches, and what is done."""
+
+    scenario: Scenario
+    planner: str
+    out_dir: Path
+    config: EvalConfig
+    sets: dict[int, tuple[str, ...]]
+    label: str
+    episodes: list[Episode]
+    batches: list[EpisodeBatch]
+    """The episodes not done yet, one batch per fold (each fold its own checkpoint)."""
+    journal: Journal
+    wall_time_s: float = 0.0
+    """Wall time of its cycles: with other jobs interleaved, the share that ended in its."""
+
+
+def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
+                       config: EvalConfig) -> EvalJob:
+    """Check everything and plan the episodes of :func:`run_evaluation`, running none."""
     check_planner(planner)
-    if config.reuse and (done := _finished(Path(out_dir), planner, config)) is not None:
-        return done
     if config.dataset is not None:
         read_dataset_meta(config.dataset)  # fails clearly when it is not a dataset
     sets = fold_sets(scenario, config.folds, config.plants)
@@ -131,55 +167,86 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
                            label=label, sensor=config.sensor, organ_weights=config.organ_weights)
     factory.check_plants()
     episodes = plan_episodes(scenario, sets, config.reps, config.seed, config.dataset)
-    t0 = time.perf_counter()
-    records: list[CycleRecord] = []
-    with progress_bar(f"{planner} on {scenario.name}", len(episodes)) as bar:
-        for fold in sets:
-            kwargs: dict[str, Any] = ({"checkpoint": _fold_checkpoint(config, fold)}
-                                      if config.checkpoint else {})
-            if config.device is not None:
-                kwargs["device"] = config.device
-            kwargs["move_cost_per_m"] = config.move_cost_per_m
-            group = [e for e in episodes if e.fold == fold]
-            records += run_episodes(factory, planner, group, kwargs, config.workers,
-                                    progress or bar, stop)
-    extra = {"folds": list(sets), "test_plants": [list(s) for s in sets.values()],
-             "wall_time_s": round(time.perf_counter() - t0, 2), "seed": config.seed,
+    journal_path = Path(out_dir) / JOURNAL_NAME
+    if config.redo and journal_path.is_file():
+        journal_path.unlink()
+    journal = Journal(Path(out_dir), _job_key(scenario, planner, config, sets, label))
+    batches = []
+    for fold in sets:
+        todo = [e for e in episodes if e.fold == fold and e not in journal.done]
+        if todo:
+            batches.append(EpisodeBatch(factory, planner, todo, _planner_kwargs(config, fold),
+                                        stop))
+    return EvalJob(scenario, planner, Path(out_dir), config, sets, label, episodes, batches,
+                   journal)
+
+
+def _planner_kwargs(config: EvalConfig, fold: int) -> dict[str, Any]:
+    kwargs: dict[str, Any] = ({"checkpoint": _fold_checkpoint(config, fold)}
+                              if config.checkpoint else {})
+    if config.device is not None:
+        kwargs["device"] = config.device
+    kwargs["move_cost_per_m"] = config.move_cost_per_m
+    return kwargs
+
+
+def _job_key(scenario: Scenario, planner: str, config: EvalConfig,
+             sets: dict[int, tuple[str, ...]], label: str) -> dict[str, Any]:
+    """What fixes the records of a job: a rerun that differs in any of it starts afresh."""
+    ckpts = {str(k): _checksum(_fold_checkpoint(config, k)) for k in sets} \
+        if config.checkpoint else None
+    world = hashlib.sha256(repr(scenario).encode()).hexdigest()
+    from sslnbv.learning.train import git_commit
+
+    return {"scenario": world, "code": git_commit(), "planner": planner, "label": label,
+            "seed": config.seed, "folds": {str(k): list(v) for k, v in sets.items()},
+            "checkpoints": ckpts, "dataset": str(config.dataset), "units": config.units,
+            "device": config.device, "sensor": config.sensor,
+            "move_cost_per_m": config.move_cost_per_m,
+            "stop_gain_ratio": config.stop_gain_ratio,
+            "distance_budget_m": config.distance_budget_m,
+            "organ_weights": config.organ_weights}
+
+
+def _checksum(path: Path) -> str:
+    from sslnbv.learning.checkpoint import resolve_checkpoint
+
+    return hashlib.sha256(resolve_checkpoint(path).read_bytes()).hexdigest()
+
+
+def run_jobs(jobs: list[EvalJob], config: EvalConfig, description: str,
+             progress: Callable[[], None] | None = None) -> None:
+    """Run the cycles of every job not done yet on ``config``'s backend, all at once
+    (the Ray backend interleaves the jobs' tasks), each kept as it finishes."""
+    from sslnbv.progress import progress_bar
+
+    batches = [(job, b) for job in jobs for b in job.batches]
+    backend = get_backend(config.backend, config.workers, config.ray_address)
+    clock = [time.perf_counter()]
+    with progress_bar(description, sum(len(b.episodes) for _, b in batches)) as bar:
+        def done(i: int, record: CycleRecord) -> None:
+            job, now = batches[i][0], time.perf_counter()
+            job.journal.append(record)
+            job.wall_time_s += now - clock[0]  # the wall time up to each of its cycles
+            clock[0] = now
+            (progress or bar)()
+
+        backend.run([b for _, b in batches], done)
+
+
+def finish_evaluation(job: EvalJob) -> dict:
+    """Write the results of a job whose cycles are all done; its summary."""
+    config = job.config
+    records = [job.journal.done[e] for e in job.episodes]
+    extra = {"folds": list(job.sets), "test_plants": [list(s) for s in job.sets.values()],
+             "wall_time_s": round(job.wall_time_s, 2), "seed": config.seed,
              "checkpoint": str(config.checkpoint) if config.checkpoint else None,
-             "ig_label": label, "dataset": str(config.dataset) if config.dataset else None,
+             "ig_label": job.label, "dataset": str(config.dataset) if config.dataset else None,
              "move_cost_per_m": config.move_cost_per_m,
              "stop_gain_ratio": config.stop_gain_ratio,
              "distance_budget_m": config.distance_budget_m,
              "organ_weights": config.organ_weights}
-    summary = write_results(Path(out_dir), records, scenario.name, planner, extra)
-    if compare:
-        from sslnbv.evaluation.figures import plot_recon_curves
-
-        plot_recon_curves([summary, *load_summaries(compare)], Path(out_dir) / "compare.png")
-    return summary
-
-
-def _finished(out_dir: Path, planner: str, config: EvalConfig) -> dict | None:
-    """The summary in ``out_dir`` where it answers the same question as ``config``."""
-    path = out_dir / "summary.json"
-    if not path.is_file() or config.plants is not None:
-        return None
-    summary = json.loads(path.read_text())
-    folds = summary.get("folds", [])
-    same = (summary.get("planner") == planner and summary.get("seed") == config.seed
-            and summary.get("checkpoint") == (str(config.checkpoint) if config.checkpoint
-                                              else None)
-            and (config.folds is None or list(config.folds) == folds)
-            and summary.get("repetitions") == config.reps * len(folds)
-            and summary.get("dataset") == (str(config.dataset) if config.dataset else None)
-            and config.label in (None, summary.get("ig_label"))
-            and all(summary.get(k, getattr(EvalConfig, k)) == getattr(config, k)
-                    for k in _PROTOCOL))
-    return summary if same else None
-
-
-_PROTOCOL = ("move_cost_per_m", "stop_gain_ratio", "distance_budget_m", "organ_weights")
-"""Settings beyond the paper's protocol that a reusable result must share."""
+    return write_results(job.out_dir, records, job.scenario.name, job.planner, extra)
 
 
 def _fold_checkpoint(config: EvalConfig, fold: int) -> Path:

@@ -111,7 +111,7 @@ def ranking_quality(scenario: Scenario, specs: Sequence[PlannerSpec], fold: int,
         state = cycle.reset(episode.start_view)
         for _ in range(steps):
             views = np.flatnonzero(~state.visited)
-            truth = np.array([cycle.candidate_label(v) for v in views])
+            truth = np.array([cycle.candidate_label(int(v)) for v in views])
             for spec, planner in zip(specs, planners, strict=True):
                 rows[spec.label].append(state_measures(_scores(planner, state)[views], truth))
             chance.append(truth.mean() / truth.max() if truth.max() > 0 else 1.0)
