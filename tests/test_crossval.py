@@ -1,6 +1,8 @@
-"""``evaluate``'s worker pool (its default) gives what one process gives."""
+"""``evaluate``'s worker pool (its default) gives what one process gives; a rerun resumes."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 from sslnbv.evaluation import harness
 from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
@@ -22,18 +24,54 @@ def test_two_workers_give_the_cycles_of_one(tmp_path, small_s1, monkeypatch):
     assert len({tuple(c) for c in one.values()}) > 1  # different cycles, not one repeated
 
 
-def test_reuse_reads_back_only_the_same_question(tmp_path, small_s1):
-    """EvalConfig.reuse returns a finished result run with the same settings, and runs
-    again when a setting (here the cycles, the seed) differs."""
-    from dataclasses import replace
+def test_a_rerun_runs_only_the_cycles_not_kept(tmp_path, small_s1):
+    from sslnbv.evaluation.journal import JOURNAL_NAME
 
-    world = replace(small_s1, plants=("toy",), folds=(("toy",),))
-    first = run_evaluation(world, "random", tmp_path, EvalConfig(reps=2, seed=1, workers=1))
-    stamp = (tmp_path / "runs.csv").stat().st_mtime_ns
-    again = run_evaluation(world, "random", tmp_path,
-                           EvalConfig(reps=2, seed=1, workers=1, reuse=True))
-    assert again == first and (tmp_path / "runs.csv").stat().st_mtime_ns == stamp
-    for changed in (EvalConfig(reps=3, seed=1, workers=1, reuse=True),
-                    EvalConfig(reps=3, seed=2, workers=1, reuse=True)):
-        result = run_evaluation(world, "random", tmp_path, changed)
-        assert (result["repetitions"], result["seed"]) == (3, changed.seed)
+    config = EvalConfig(plants=("toy",), reps=4, seed=3, workers=1)
+    run_evaluation(small_s1, "random", tmp_path, config)
+    first = (tmp_path / "runs.csv").read_text()
+    journal = tmp_path / JOURNAL_NAME
+    lines = journal.read_text().splitlines()
+    assert len(lines) == 1 + 4  # the job, then a record per cycle
+    journal.write_text("\n".join(lines[:3]) + "\n" + lines[3][:40])  # killed mid-write
+    ran = []
+    run_evaluation(small_s1, "random", tmp_path, config, progress=lambda: ran.append(1))
+    assert len(ran) == 2  # the torn record and the missing one
+    assert _cycles(tmp_path / "runs.csv") == _cycles_text(first)
+    other = EvalConfig(plants=("toy",), reps=4, seed=4, workers=1)  # another job: afresh
+    run_evaluation(small_s1, "random", tmp_path, other, progress=lambda: ran.append(1))
+    assert len(ran) == 6
+    for protocol in ({"move_cost_per_m": 0.5}, {"stop_gain_ratio": 0.5},
+                     {"distance_budget_m": 1.0}, {"organ_weights": {"fruit": 5.0}}):
+        changed = replace(other, **protocol)  # another protocol: afresh
+        run_evaluation(small_s1, "random", tmp_path, changed, progress=lambda: ran.append(1))
+        assert len(ran) == 10, protocol
+        run_evaluation(small_s1, "random", tmp_path, changed, progress=lambda: ran.append(1))
+        assert len(ran) == 10, protocol  # the same protocol again: nothing to run
+        del ran[6:]
+    run_evaluation(small_s1, "random", tmp_path, replace(changed, redo=True),
+                   progress=lambda: ran.append(1))
+    assert len(ran) == 10  # redo: the kept cycles are discarded
+
+
+def test_a_resumed_run_keeps_what_a_record_holds(tmp_path, small_s1):
+    """records.jsonl keeps distance, best gain and organ ratios: a rerun that reads every
+    cycle back writes the runs.csv of the run that ran them (timing aside)."""
+    config = EvalConfig(plants=("toy",), reps=3, seed=5, workers=1, move_cost_per_m=0.2,
+                        stop_gain_ratio=0.3)
+    run_evaluation(small_s1, "voxel", tmp_path, config)
+    first = (tmp_path / "runs.csv").read_text()
+    ran = []
+    run_evaluation(small_s1, "voxel", tmp_path, config, progress=lambda: ran.append(1))
+    assert not ran and (tmp_path / "runs.csv").read_text() == first
+
+
+def _cycles_text(text: str) -> list[list[str]]:
+    """Rows of a runs.csv text without its timing column (plan_time_s)."""
+    rows = [line.split(",") for line in text.splitlines()]
+    at = rows[0].index("plan_time_s")
+    return [r[:at] + r[at + 1:] for r in rows]
+
+
+def _cycles(path) -> list[list[str]]:
+    return _cycles_text(path.read_text())

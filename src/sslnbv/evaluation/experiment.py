@@ -8,6 +8,9 @@
   networks pre-trained on all of S1's T1-T10 fine-tuned on it and every planner replayed
   on it (Q4, Fig. 10, Fig. 11).
 
+On ``backend="ray"`` each fold's training is a Ray task, and then every planner's cycles
+are (:mod:`~sslnbv.evaluation.ray_backend`).
+
 Every report pairs each planner with SSL-NBV on the same cycles (AUC and R(final):
 difference, 95 % CI, two-sided paired t-test), and runs Voxel-NBV both as the authors did
 (``voxel-grid``) and as ours (``voxel``).
@@ -22,11 +25,19 @@ import csv
 import json
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from sslnbv.evaluation.backends import Backend, get_backend
 from sslnbv.evaluation.compare import comparison_markdown, comparison_rows
-from sslnbv.evaluation.crossval import evaluate_planner
+from sslnbv.evaluation.crossval import (
+    EvalConfig,
+    evaluate_planner,
+    finish_evaluation,
+    prepare_evaluation,
+    run_jobs,
+)
 from sslnbv.evaluation.efficiency import (
     annotation_efficiency,
     efficiency_markdown,
@@ -37,6 +48,7 @@ from sslnbv.evaluation.figures import plot_recon_curves
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME
 from sslnbv.learning.train import train_method
+from sslnbv.ray_support import check_backend
 from sslnbv.world.scenarios import Scenario, get_scenario
 
 BASELINES = ("random", "predefined", "voxel", "voxel-grid", "ig-oracle", "oracle")
@@ -71,7 +83,9 @@ class Budget:
     redo: bool = False
     """Run every stage again (``--force``). Otherwise a rerun skips what a previous run
     finished and continues what it left half done: a training run is resumed from its
-    checkpoint, an evaluation with the same settings is read back."""
+    checkpoint, an evaluation's cycles kept in its ``records.jsonl`` are read back
+    (:mod:`~sslnbv.evaluation.journal`). With it, training starts afresh and the
+    journals are discarded."""
 
 
 BUDGETS = {
@@ -84,12 +98,15 @@ BUDGETS = {
 
 def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0,
                    workers: int | None = None, init: Path | None = None,
-                   scenario: Scenario | None = None, force: bool = False) -> Path:
+                   scenario: Scenario | None = None, backend: str = "local",
+                   ray_address: str | None = None, force: bool = False) -> Path:
     """Run experiment ``name`` (s1, s2, rw) and write ``out_dir/report.md``.
 
     ``scenario`` replaces the named scenario's world (its plants and folds, say) while
-    keeping the experiment's protocol. A rerun into the same ``out_dir`` resumes: stages
-    already finished are skipped, unless ``force`` (:attr:`Budget.redo`).
+    keeping the experiment's protocol. The evaluations run on ``backend`` (``workers``
+    processes here, or Ray tasks on the cluster at ``ray_address``:
+    :class:`~sslnbv.evaluation.crossval.EvalConfig`). A rerun into ``out_dir`` resumes:
+    finished training runs and cycles are kept, unless ``force`` (:attr:`Budget.redo`).
     """
     if budget not in BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; choose one of {', '.join(BUDGETS)}")
@@ -99,7 +116,9 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
     if b.camera is not None:
         scenario = replace(scenario, camera=b.camera)
     runner = {"s1": _s1, "s2": _s2, "rw": _rw}[name]
-    sections = runner(scenario, b, out_dir, seed, workers, init)
+    execution = {"workers": workers, "backend": backend, "ray_address": ray_address}
+    check_backend(backend)
+    sections = runner(scenario, b, out_dir, seed, execution, init)
     return write_report(out_dir, scenario, budget, sections)
 
 
@@ -109,7 +128,7 @@ def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int,
     """``method`` trained at the budget's size: T iterations (SSL-NBV) or F samples;
     SSL-NBV keeps its network at the iterations ``snapshots``."""
     keep = (f"snapshot_at={','.join(map(str, snapshots))}",) if snapshots else ()
-    resume = not b.redo and (Path(out_dir) / CHECKPOINT_NAME).is_file()
+    resume = not b.redo and (Path(out_dir) / CHECKPOINT_NAME).is_file()  # a rerun: go on
     return train_method(method, scenario, out_dir, fold=fold, preset=b.preset, seed=seed,
                         dataset=dataset, init=init, settings=keep, resume=resume,
                         iterations=b.iterations if method == "sslnbv" else None,
@@ -133,18 +152,23 @@ def _train_pair(scenario: Scenario, b: Budget, out: Path, fold: int, seed: int) 
     return _train_fold(scenario, b, {m: out / f"fold{fold}" / m for m in b.methods}, fold, seed)
 
 
-def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int, workers: int | None,
-                  learned: dict[str, Path], dataset: Path | None = None) -> list[dict]:
-    """Every planner on the same episodes (paired seeds); learned ones per fold."""
-    summaries = []
+def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int,
+                  execution: dict[str, Any], learned: dict[str, Path],
+                  dataset: Path | None = None) -> list[dict]:
+    """Every planner on the same episodes (paired seeds); learned ones per fold. All
+    planners' cycles run at once (on Ray: interleaved tasks), each kept as it finishes."""
     runs = [(p, p, None) for p in b.baselines] + [(n, n.split(":")[0], c)
                                                    for n, c in learned.items()]
-    for label, planner, ckpt in runs:
-        where = out / "eval" / label.replace(":", "-")
-        s = evaluate_planner(scenario, planner, where, checkpoint=ckpt,
-                             folds=list(_folds(scenario, b)), reps=b.reps, dataset=dataset,
-                             seed=seed, workers=workers, reuse=not b.redo)
-        s["label"], s["eval_dir"] = label, str(where)
+    config = EvalConfig(folds=list(_folds(scenario, b)), reps=b.reps, dataset=dataset,
+                        seed=seed, redo=b.redo, **execution)
+    jobs = [prepare_evaluation(scenario, planner, out / "eval" / label.replace(":", "-"),
+                               replace(config, checkpoint=ckpt))
+            for label, planner, ckpt in runs]
+    run_jobs(jobs, config, f"{len(jobs)} planners on {scenario.name}")
+    summaries = []
+    for (label, _, _), job in zip(runs, jobs, strict=True):
+        s = finish_evaluation(job)
+        s["label"], s["eval_dir"] = label, str(job.out_dir)
         summaries.append(s)
     plot_recon_curves(summaries, out / "recon_ratio.png")
     return summaries
@@ -154,14 +178,16 @@ def _folds(scenario: Scenario, b: Budget) -> tuple[int, ...]:
     return b.folds or tuple(range(1, len(scenario.folds) + 1))
 
 
-def _s1(scenario, b, out, seed, workers, init) -> dict:
-    trained = {k: _train_pair(scenario, b, out, k, seed) for k in _folds(scenario, b)}
+def _s1(scenario, b, out, seed, execution, init) -> dict:
+    folds = _folds(scenario, b)
+    trained = dict(zip(folds, _backend(execution).map(
+        _train_pair, [(scenario, b, out, k, seed) for k in folds]), strict=True))
     tmpl = {m: out / "fold{fold}" / m / "checkpoint.pt" for m in b.methods}
-    summaries = _evaluate_all(scenario, b, out, seed, workers, tmpl)
+    summaries = _evaluate_all(scenario, b, out, seed, execution, tmpl)
     learning_curve(out, _folds(scenario, b)[0], out / "learning_curve.png")
     return {"summaries": summaries, "training": trained,
             "cpu_timing": _cpu_timing(scenario, summaries, out, b, seed),
-            **_efficiency(scenario, b, out, seed, workers, trained, "sslnbv", "Fig. 8")}
+            **_efficiency(scenario, b, out, seed, execution, trained, "sslnbv", "Fig. 8")}
 
 
 def _cpu_timing(scenario: Scenario, summaries: list[dict], out: Path, b: Budget,
@@ -174,8 +200,9 @@ def _cpu_timing(scenario: Scenario, summaries: list[dict], out: Path, b: Budget,
     return retime(scenario, summaries, out / "timing", "cpu", min(b.reps, TIMING_REPS), seed)
 
 
-def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int, workers: int | None,
-                trained: dict, run_name: str, figure: str, dataset: Path | None = None) -> dict:
+def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int,
+                execution: dict[str, Any], trained: dict, run_name: str, figure: str,
+                dataset: Path | None = None) -> dict:
     """Figs. 8 / 11 on the first fold: SSL-NBV's kept networks against PC-NBV on its test
     plants; nothing where the budget trains only one of them."""
     k = _folds(scenario, b)[0]
@@ -184,7 +211,7 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int, workers: in
     result = annotation_efficiency(scenario, out / f"fold{k}" / run_name, out / "eval" / "pcnbv",
                                    out / "efficiency", k, trained[k]["pcnbv"]["annotations"],
                                    final_eval=out / "eval" / "sslnbv", reps=b.reps, seed=seed,
-                                   workers=workers, dataset=dataset, reuse=not b.redo)
+                                   dataset=dataset, redo=b.redo, **execution)
     plot_efficiency(result, out / "annotation_efficiency.png",
                     f"{figure}: annotation efficiency, {scenario.name.upper()} fold {k}")
     return {"efficiency": result, "efficiency_figure": figure}
@@ -204,23 +231,30 @@ def _s1_checkpoints(out: Path, b: Budget, seed: int, init: Path | None,
     return {m: out / "s1" / "fold1" / m / "checkpoint.pt" for m in ("sslnbv", "pcnbv")}
 
 
-def _finetune(scenario, b, out, seed, base: dict[str, Path], methods: tuple[str, ...],
-              dataset=None) -> dict:
-    return {k: _train_fold(scenario, b, {m: out / f"fold{k}" / f"{m}-finetuned" for m in methods},
-                           k, seed, base, dataset) for k in _folds(scenario, b)}
+def _finetune(scenario, b, out, seed, execution, base: dict[str, Path],
+              methods: tuple[str, ...], dataset=None) -> dict:
+    folds = _folds(scenario, b)
+    calls = [(scenario, b, {m: out / f"fold{k}" / f"{m}-finetuned" for m in methods}, k, seed,
+              base, dataset) for k in folds]
+    return dict(zip(folds, _backend(execution).map(_train_fold, calls), strict=True))
 
 
-def _s2(scenario, b, out, seed, workers, init) -> dict:
+def _backend(execution: dict[str, Any]) -> Backend:
+    """The backend of ``execution``: each fold's training runs one of its tasks."""
+    return get_backend(execution["backend"], execution["workers"], execution["ray_address"])
+
+
+def _s2(scenario, b, out, seed, execution, init) -> dict:
     base = _s1_checkpoints(out, b, seed, init)
     # Fig. 9: only SSL-NBV adapts online; PC-NBV would need S2's ground truth.
-    trained = _finetune(scenario, b, out, seed, base, ("sslnbv",))
+    trained = _finetune(scenario, b, out, seed, execution, base, ("sslnbv",))
     learned = {"sslnbv:s1-only": base["sslnbv"], "pcnbv:s1-only": base["pcnbv"],
                "sslnbv:fine-tuned": out / "fold{fold}" / "sslnbv-finetuned" / "checkpoint.pt"}
-    return {"summaries": _evaluate_all(scenario, b, out, seed, workers, learned),
+    return {"summaries": _evaluate_all(scenario, b, out, seed, execution, learned),
             "training": trained}
 
 
-def _rw(scenario, b, out, seed, workers, init) -> dict:
+def _rw(scenario, b, out, seed, execution, init) -> dict:
     from sslnbv.env.factory import CycleFactory
     from sslnbv.world.dataset import collect_dataset
 
@@ -232,12 +266,13 @@ def _rw(scenario, b, out, seed, workers, init) -> dict:
                    for p in scenario.plants for pl in scenario.placements()}
         collect_dataset(dataset, scenario, sources)
     base = _s1_checkpoints(out, b, seed, init, all_plants=True)
-    trained = _finetune(scenario, b, out, seed, base, ("sslnbv", "pcnbv"), dataset)
+    trained = _finetune(scenario, b, out, seed, execution, base, ("sslnbv", "pcnbv"),
+                        dataset)
     learned = {m: out / "fold{fold}" / f"{m}-finetuned" / "checkpoint.pt"
                for m in ("sslnbv", "pcnbv")}
-    summaries = _evaluate_all(scenario, b, out, seed, workers, learned, dataset)
+    summaries = _evaluate_all(scenario, b, out, seed, execution, learned, dataset)
     return {"summaries": summaries, "training": trained,
-            **_efficiency(scenario, b, out, seed, workers, trained, "sslnbv-finetuned",
+            **_efficiency(scenario, b, out, seed, execution, trained, "sslnbv-finetuned",
                           "Fig. 11", dataset)}
 
 
@@ -254,6 +289,8 @@ def learning_curve(out: Path, fold: int, path: Path) -> Path | None:
     import matplotlib.pyplot as plt
 
     metrics = out / f"fold{fold}" / "sslnbv" / "metrics.csv"
+    if not metrics.is_file():  # a budget that trains no SSL-NBV
+        return None
     with open(metrics) as f:
         rows = [r for r in csv.DictReader(f) if r.get("eval_recon")]
     if not rows:
