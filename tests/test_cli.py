@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 import sslnbv.cli.commands  # noqa: F401 - registers the commands
 from sslnbv.cli import app
 from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.learning.checkpoint import load_checkpoint
 from sslnbv.world.scenarios import get_scenario
 
 runner = CliRunner()
@@ -110,12 +111,17 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
                     plants=tuple(toy_objs), folds=((toy_objs[0],),))
     report = run_experiment("s1", tmp_path, "tiny", scenario=world)
     text = report.read_text()
-    rows = {line.split(" | ")[0][2:]: line for line in text.splitlines() if "|" in line}
-    for planner in ("random", "predefined", "oracle", "pcnbv"):  # each against SSL-NBV
-        assert rows[planner].count("p = ") == 3  # AUC, R(final) and distance travelled
-    assert "(reference)" in rows["sslnbv"] and "two-sided paired t-test" in text
+    # one table against each SSL-NBV: the paper's label, and the count of new points
+    for ref, other in (("sslnbv", "sslnbv:count"), ("sslnbv:count", "sslnbv")):
+        table = text.split(f"### Against {ref}\n")[1].split("###")[0]
+        rows = {line.split(" | ")[0][2:]: line for line in table.splitlines() if "|" in line}
+        for planner in ("random", "predefined", "oracle", "pcnbv", other):
+            assert rows[planner].count("p = ") == 3  # AUC, R(final) and distance travelled
+        assert "(reference)" in rows[ref] and "two-sided paired t-test" in table
+    assert load_checkpoint(tmp_path / "fold1" / "sslnbv-count" / "checkpoint.pt")[
+        "train_config"]["label"] == "count"
     timing = [line for line in text.splitlines() if line.startswith(("| CPU (", "| GPU ("))]
-    assert [line.split(" | ")[1] for line in timing] == ["sslnbv", "pcnbv"]  # Table 1
+    assert [line.split(" | ")[1] for line in timing] == ["sslnbv", "sslnbv:count", "pcnbv"]
     assert all(" ± " in line for line in timing)
     for name in ("recon_ratio.png", "annotation_efficiency.png"):
         assert (tmp_path / name).is_file()

@@ -79,7 +79,9 @@ class Budget:
     baselines: tuple[str, ...] = BASELINES
     """Baseline planners evaluated beside the learned ones."""
     methods: tuple[str, ...] = ("sslnbv", "pcnbv")
-    """Learned planners trained (PC-NBV's offline labels are the costly part)."""
+    """Learned planners trained (PC-NBV's offline labels are the costly part):
+    ``sslnbv`` (the paper's Eq. 2 label), ``pcnbv``, and ``sslnbv:LABEL``, SSL-NBV on
+    another label of :data:`~sslnbv.geometry.metrics.LABELS` (S1 only)."""
     redo: bool = False
     """Run every stage again (``--force``). Otherwise a rerun skips what a previous run
     finished and continues what it left half done: a training run is resumed from its
@@ -90,8 +92,8 @@ class Budget:
 
 BUDGETS = {
     "tiny": Budget("tiny", (1,), 2, None, 24, CameraIntrinsics(160, 120),
-                   ("random", "predefined", "oracle")),
-    "fast": Budget("fast", (1,), 50, 5000, 2000),
+                   ("random", "predefined", "oracle"), ("sslnbv", "sslnbv:count", "pcnbv")),
+    "fast": Budget("fast", (1,), 50, 5000, 2000, methods=("sslnbv", "sslnbv:log_count", "pcnbv")),
     "paper": Budget("paper", None, 50, None, None),
 }
 
@@ -127,10 +129,12 @@ def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int,
            snapshots: tuple[int, ...] = ()) -> dict:
     """``method`` trained at the budget's size: T iterations (SSL-NBV) or F samples;
     SSL-NBV keeps its network at the iterations ``snapshots``."""
+    method, _, label = method.partition(":")
     keep = (f"snapshot_at={','.join(map(str, snapshots))}",) if snapshots else ()
     resume = not b.redo and (Path(out_dir) / CHECKPOINT_NAME).is_file()  # a rerun: go on
     return train_method(method, scenario, out_dir, fold=fold, preset=b.preset, seed=seed,
-                        dataset=dataset, init=init, settings=keep, resume=resume,
+                        dataset=dataset, init=init, resume=resume,
+                        settings=keep + ((f"label={label}",) if label else ()),
                         iterations=b.iterations if method == "sslnbv" else None,
                         samples=b.pcnbv_samples if method == "pcnbv" else None)
 
@@ -148,8 +152,16 @@ def _train_fold(scenario: Scenario, b: Budget, dirs: dict[str, Path], fold: int,
     return runs
 
 
-def _train_pair(scenario: Scenario, b: Budget, out: Path, fold: int, seed: int) -> dict:
-    return _train_fold(scenario, b, {m: out / f"fold{fold}" / m for m in b.methods}, fold, seed)
+def _train_pair(scenario: Scenario, b: Budget, out: Path, fold: int, seed: int,
+                methods: tuple[str, ...] | None = None) -> dict:
+    """``methods`` (default the budget's) on ``fold``, each into ``out/fold<k>/<name>``."""
+    return _train_fold(scenario, b, {m: out / f"fold{fold}" / _dir_name(m)
+                                     for m in methods or b.methods}, fold, seed)
+
+
+def _dir_name(method: str) -> str:
+    """``sslnbv:log_count`` trains in ``sslnbv-log_count``."""
+    return method.replace(":", "-")
 
 
 def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int,
@@ -161,7 +173,7 @@ def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int,
                                                    for n, c in learned.items()]
     config = EvalConfig(folds=list(_folds(scenario, b)), reps=b.reps, dataset=dataset,
                         seed=seed, redo=b.redo, **execution)
-    jobs = [prepare_evaluation(scenario, planner, out / "eval" / label.replace(":", "-"),
+    jobs = [prepare_evaluation(scenario, planner, out / "eval" / _dir_name(label),
                                replace(config, checkpoint=ckpt))
             for label, planner, ckpt in runs]
     run_jobs(jobs, config, f"{len(jobs)} planners on {scenario.name}")
@@ -182,7 +194,7 @@ def _s1(scenario, b, out, seed, execution, init) -> dict:
     folds = _folds(scenario, b)
     trained = dict(zip(folds, _backend(execution).map(
         _train_pair, [(scenario, b, out, k, seed) for k in folds]), strict=True))
-    tmpl = {m: out / "fold{fold}" / m / "checkpoint.pt" for m in b.methods}
+    tmpl = {m: out / "fold{fold}" / _dir_name(m) / "checkpoint.pt" for m in b.methods}
     summaries = _evaluate_all(scenario, b, out, seed, execution, tmpl)
     learning_curve(out, _folds(scenario, b)[0], out / "learning_curve.png")
     return {"summaries": summaries, "training": trained,
@@ -227,7 +239,7 @@ def _s1_checkpoints(out: Path, b: Budget, seed: int, init: Path | None,
     s1 = replace(get_scenario("s1"), camera=b.camera) if b.camera else get_scenario("s1")
     if all_plants:  # one fold without test plants: every S1 plant trains
         s1 = replace(s1, folds=((),))
-    _train_pair(s1, b, out / "s1", 1, seed)
+    _train_pair(s1, b, out / "s1", 1, seed, ("sslnbv", "pcnbv"))
     return {m: out / "s1" / "fold1" / m / "checkpoint.pt" for m in ("sslnbv", "pcnbv")}
 
 
@@ -315,9 +327,9 @@ def write_report(out_dir: Path, scenario: Scenario, budget: str, sections: dict)
     summaries = sections["summaries"]
     lines = [f"# Experiment {scenario.name.upper()} (budget `{budget}`)", "",
              "![reconstruction ratio](recon_ratio.png)", "", "## Planners", "",
-             *_planner_table(summaries), "", "## IG-prediction time (Table 1)", "",
+             *_planner_tables(summaries), "## IG-prediction time (Table 1)", "",
              *timing_markdown(summaries + sections.get("cpu_timing", []),
-                              summaries[_reference(summaries)]["label"])]
+                              summaries[_references(summaries)[0]]["label"])]
     if "efficiency" in sections:
         lines += ["", f"## Annotation efficiency ({sections['efficiency_figure']})", "",
                   "![annotation efficiency](annotation_efficiency.png)", "",
@@ -336,19 +348,26 @@ def write_report(out_dir: Path, scenario: Scenario, budget: str, sections: dict)
     return path
 
 
-def _reference(summaries: list[dict]) -> int:
-    """Index of the SSL-NBV the others are tested against: the last one (S2's fine-tuned
-    network), else the first planner."""
-    hits = [i for i, s in enumerate(summaries) if s["label"].startswith("sslnbv")]
-    return hits[-1] if hits else 0
+def _references(summaries: list[dict]) -> list[int]:
+    """Indices of the SSL-NBVs the others are tested against: each one this experiment
+    trained (one per label; not S2's S1-only start network), else the first planner."""
+    hits = [i for i, s in enumerate(summaries)
+            if s["label"].startswith("sslnbv") and not s["label"].endswith(":s1-only")]
+    return hits or [0]
 
 
-def _planner_table(summaries: list[dict]) -> list[str]:
-    """Every planner's figures and its paired difference from SSL-NBV (compare.py)."""
-    ref = _reference(summaries)
-    rows = comparison_rows([Path(s["eval_dir"]) for s in summaries],
-                           [s["label"] for s in summaries], ref)
-    return comparison_markdown(rows, rows[ref]["name"]).rstrip("\n").split("\n")
+def _planner_tables(summaries: list[dict]) -> list[str]:
+    """Every planner's figures and its paired difference from each SSL-NBV (compare.py):
+    one table per reference, titled by it where there are several."""
+    refs = _references(summaries)
+    lines = []
+    for ref in refs:
+        rows = comparison_rows([Path(s["eval_dir"]) for s in summaries],
+                               [s["label"] for s in summaries], ref)
+        title = [f"### Against {rows[ref]['name']}", ""] if len(refs) > 1 else []
+        table = comparison_markdown(rows, rows[ref]["name"]).rstrip("\n").split("\n")
+        lines += [*title, *table, ""]
+    return lines
 
 
 def timing_markdown(summaries: list[dict], reference: str) -> list[str]:
@@ -384,7 +403,7 @@ def retime(scenario: Scenario, summaries: list[dict], out: Path, device: str,
         planner = s["label"].split(":")[0]
         if planner not in TIMED:
             continue
-        r = evaluate_planner(scenario, planner, out / f"{s['label'].replace(':', '-')}-{device}",
+        r = evaluate_planner(scenario, planner, out / f"{_dir_name(s['label'])}-{device}",
                              checkpoint=s["checkpoint"], folds=s["folds"][:1], reps=reps,
                              dataset=s["dataset"] and Path(s["dataset"]), seed=seed,
                              workers=1, device=device)
