@@ -10,6 +10,7 @@ from sslnbv.learning.config import ssl_config
 from sslnbv.learning.network import (
     build_network,
     count_parameters,
+    gather_neighbours,
     knn_indices,
     pick_device,
     predict_ig,
@@ -81,6 +82,15 @@ def test_knn_matches_a_brute_force_choice():
     d = ((x[:, :, None] - x[:, None]) ** 2).sum(-1) + torch.eye(64) * 1e9
     expected = d.argsort(dim=-1)[..., :6]
     assert torch.equal(idx.sort(dim=-1).values, expected.sort(dim=-1).values)
+
+
+def test_knn_of_nan_features_stays_in_range():
+    x = torch.randn(2, 16, 3, generator=torch.Generator().manual_seed(4))
+    x[0, 5] = torch.nan  # one point of a diverged network's features, then all of them
+    x[1] = torch.nan
+    idx = knn_indices(x, 4)
+    assert idx.min() >= 0 and idx.max() < 16
+    gather_neighbours(x, idx)  # garbage indices would fail here or read other clouds
 
 
 def test_attention_on_shared_columns_equals_attention_on_tiled_input():

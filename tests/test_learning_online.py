@@ -214,3 +214,24 @@ def test_hindsight_labels_each_sample_with_every_later_view_of_its_cycle(make_cy
                 assert float(buf["target"][s, view]) == pytest.approx(
                     cycle.earlier_labels(view)[k], abs=1e-6)
     assert views == ckpt["extra"]["history"]  # the last cycle, as the checkpoint has it
+
+
+def test_a_diverged_update_stops_with_a_clear_error_and_leaves_the_weights():
+    from sslnbv.learning.buffer import ReplayBatch
+    from sslnbv.learning.network import build_network
+    from sslnbv.learning.online import make_optimizer, optimisation_step
+
+    cfg = ssl_config("tiny")
+    net = build_network(cfg.network, 6, torch.device("cpu"), torch.Generator().manual_seed(0))
+    optimizer, scheduler = make_optimizer(net, 1e-3, 0.0, 0, 0.95)
+    g = torch.Generator().manual_seed(1)
+    points = torch.randn(4, cfg.network.n_points, 3, generator=g)
+    target = torch.zeros(4, 6)
+    target[:, 0] = torch.nan  # a label that should never have reached the buffer
+    batch = ReplayBatch(points, torch.zeros(4, 6), target, torch.ones(4, 6))
+    before = [p.detach().clone() for p in net.parameters()]
+    with pytest.raises(FloatingPointError, match="diverged.*lower learning rate"):
+        optimisation_step(net, optimizer, scheduler, batch, weak=True)
+    assert all(torch.equal(a, b) for a, b in zip(before, net.parameters(), strict=True))
+    target[:, 0] = 0.5  # the same batch, finite: an ordinary update
+    assert np.isfinite(optimisation_step(net, optimizer, scheduler, batch, weak=True))

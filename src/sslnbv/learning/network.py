@@ -130,14 +130,16 @@ def smallest_k(rows: np.ndarray, k: int) -> np.ndarray:
     """Column indices of the k smallest values of every row, (R, n) -> (R, k) int64.
 
     An insertion into a sorted list of k: most values lose the one comparison with the
-    current k-th smallest, so a row costs about n comparisons.
+    current k-th smallest, so a row costs about n comparisons. A row with fewer than k
+    values below infinity (NaN features of a diverged network) keeps columns 0, 1, ...
+    in the slots left, so every index stays a valid column.
     """
     out = np.empty((rows.shape[0], k), dtype=np.int64)
     best = np.empty(k, dtype=rows.dtype)
     for r in range(rows.shape[0]):
         row, idx = rows[r], out[r]
         for j in range(k):
-            best[j] = np.inf
+            best[j], idx[j] = np.inf, j
         for c in range(rows.shape[1]):
             v = row[c]
             if v < best[k - 1]:

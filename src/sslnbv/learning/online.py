@@ -218,6 +218,11 @@ def optimisation_step(net: PCNBVNet, optimizer: torch.optim.Optimizer,
         pred = net(batch.points, batch.view_state)
         # L^s is L^w with every a_i = 1; strong batches carry an all-ones mask.
         loss = weak_loss(pred, batch.target, batch.mask if weak else torch.ones_like(pred))
+        if not torch.isfinite(loss):  # an update now would spread NaN into every weight
+            raise FloatingPointError(
+                f"training diverged: the loss is {float(loss)}; the last checkpoint holds "
+                "the network before it: resume from it with a lower learning rate "
+                "(--set lr=...)")
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
