@@ -293,6 +293,12 @@ def _paired_rows(dirs: list[Path], names: str | None, folds: str | None,
                            column)
 
 
+def _scenario_of(run_dir: Path) -> str:
+    """The scenario an evaluation's ``summary.json`` names ("" where it has none)."""
+    summary = run_dir / "summary.json"
+    return json.loads(summary.read_text()).get("scenario", "") if summary.is_file() else ""
+
+
 @command
 def plot(
     dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate`."),
@@ -307,8 +313,9 @@ def plot(
     from sslnbv.evaluation.figures import plot_recon_and_distance, plot_recon_curves
 
     rows = _paired_rows(dirs, names, folds)
-    summaries = [{**r["summary"], **(r["travel"] or {}), "label": r["name"], "scenario": ""}
-                 for r in rows]
+    scenario = _scenario_of(dirs[0])
+    summaries = [{**r["summary"], **(r["travel"] or {}), "label": r["name"],
+                  "scenario": scenario} for r in rows]
     if distance and any(r["travel"] is None for r in rows):
         raise ValueError("--distance needs runs.csv files with a distance_m column: "
                          "evaluate again with this sslnbv")

@@ -21,7 +21,8 @@ def plot_recon_curves(summaries: list[dict], path: Path, title: str | None = Non
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
     _recon_axes(ax, summaries, "views")
     scen = summaries[0].get("scenario", "") if summaries else ""
-    ax.set_title(title or f"Reconstruction ratio ({scen.upper()}), mean and 95 % CI")
+    where = f" ({scen.upper()})" if scen else ""
+    ax.set_title(title or f"Reconstruction ratio{where}, mean and 95 % CI")
     return _save(fig, path)
 
 
