@@ -28,14 +28,17 @@ from sslnbv.world.scenarios import get_scenario
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """What the demo runs; the defaults end in about four minutes on two cores."""
+    """What the demo runs; the defaults took 381 s on two quiet cores (the planners'
+    200 cycles about 340 s of it)."""
 
     network: str = "s1-fold1"
     """The shipped network (:mod:`sslnbv.learning.pretrained`) of S1 fold ``fold``."""
     fold: int = 1
     """S1 fold whose test plants the planners meet."""
-    cycles: int = 20
-    """Paired cycles per planner."""
+    cycles: int = 50
+    """Paired cycles per planner: the paper's 50 per fold. Fewer cannot tell the shipped
+    network from Pre-defined: on fold 1 they differ by 0.015 AUC with a paired SD of about
+    0.04, so 20 cycles detect it with a power of about 40 %, 50 with about 80 %."""
     baselines: tuple[str, ...] = ("random", "predefined", "voxel")
     """Classic planners to beat."""
     finetune_iterations: int = 100
