@@ -275,6 +275,12 @@ def test_evaluate_with_move_cost_stopping_and_organ_weights(tmp_path):
     code, out = invoke("compare", tmp_path / "a", tmp_path / "b", "--column",
                        "recon_ratio_leaf", "--out", tmp_path / "leaf.md")
     assert code == 0 and "recon_ratio_leaf after" in (tmp_path / "leaf.md").read_text(), out
+    code, out = invoke("plot", tmp_path / "a", tmp_path / "b", "--column",
+                       "recon_ratio_leaf", "--out", tmp_path / "leaf.png")
+    assert code == 0 and (tmp_path / "leaf.png").is_file(), out
+    code, out = invoke("plot", tmp_path / "a", tmp_path / "b", "--column",
+                       "recon_ratio_fruit", "--out", tmp_path / "fruit.png")
+    assert code == 2 and "no cycle has values" in out and not (tmp_path / "fruit.png").exists()
     code, out = invoke("compare", tmp_path / "a", tmp_path / "b", "--column",
                        "recon_ratio_fruit")
     assert code == 2 and "no cycle has values" in out, out

@@ -308,11 +308,17 @@ def plot(
     title: str | None = typer.Option(None, help="Figure title."),
     distance: bool = typer.Option(False, help="Beside R against views, R against the "
                                   "distance the camera travelled."),
+    column: str = typer.Option("recon_ratio", help="The runs.csv curve to plot, e.g. "
+                               "recon_ratio_fruit (cycles whose plant has fruit)."),
 ) -> None:
     """Plot several planners' reconstruction curves with CI bands in one figure (Fig. 7)."""
     from sslnbv.evaluation.figures import plot_recon_and_distance, plot_recon_curves
 
-    rows = _paired_rows(dirs, names, folds)
+    if distance and column != "recon_ratio":
+        raise ValueError("--distance plots R itself; leave out --column or --distance")
+    rows = _paired_rows(dirs, names, folds, column=column)
+    if title is None and column != "recon_ratio":
+        title = f"{column}, mean and 95 % CI over the cycles that have it"
     scenario = _scenario_of(dirs[0])
     summaries = [{**r["summary"], **(r["travel"] or {}), "label": r["name"],
                   "scenario": scenario} for r in rows]
