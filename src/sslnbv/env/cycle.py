@@ -8,7 +8,9 @@ modify it.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import cache, partial
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -32,7 +34,14 @@ class Observation:
     view: int
     pose: Pose
     points: np.ndarray
-    organ: np.ndarray | None = None
+    segment: Callable[[], np.ndarray | None] = field(default=lambda: None, repr=False,
+                                                      compare=False)
+    """Computes :attr:`organ`; no planner reads it, so a step does not pay for it."""
+
+    @property
+    def organ(self) -> np.ndarray | None:
+        """(len(points),) organ index of each point, or None where the source has none."""
+        return self.segment()
 
 
 @dataclass
@@ -186,7 +195,7 @@ class ReconstructionCycle:
         s.visited[view] = True
         s.history.append(view)
         s.observations.append(Observation(view, self.candidates[view], novelty.cloud,
-                                          self.segmentation(view)))
+                                          cache(partial(self._segment, novelty.cloud))))
         self._acc_tree = None  # P^a changed: rebuild lazily
         del self._novel[view]
         if len(fresh):
@@ -211,14 +220,18 @@ class ReconstructionCycle:
     def segmentation(self, view: int) -> np.ndarray | None:
         """Organ of each point of P^c at ``view``, or None where the ground truth carries
         no organs: that of its nearest P^o point, a perfect segmentation simulated."""
+        if view not in self._segments:
+            self._segments[view] = self._segment(self.capture(view))
+        return self._segments[view]
+
+    def _segment(self, cloud: np.ndarray) -> np.ndarray | None:
+        """Organ of each point of ``cloud``: that of its nearest P^o point (None where the
+        ground truth carries no organs). Fixed per cycle object, so a kept
+        :class:`Observation` may call it after the cycle moved on."""
         if self.ground_truth_organs is None or self._gt_tree is None:
             return None
-        if view not in self._segments:
-            cloud = self.capture(view)
-            nearest = (self._gt_tree.query(cloud, k=1)[1] if len(cloud)
-                       else np.zeros(0, dtype=int))
-            self._segments[view] = self.ground_truth_organs[nearest]
-        return self._segments[view]
+        nearest = self._gt_tree.query(cloud, k=1)[1] if len(cloud) else np.zeros(0, dtype=int)
+        return self.ground_truth_organs[nearest]
 
     def novel_mask(self, view: int) -> np.ndarray:
         """Which points of P^c at ``view`` are new against the current P^a (Eq. 2).
