@@ -21,7 +21,7 @@ from sslnbv.planners.voxel import (
     candidate_rays,
     scan_rays,
 )
-from sslnbv.planners.voxel_kernels import surface_region
+from sslnbv.planners.voxel_kernels import _gain_blocks, surface_region
 
 BACKENDS = ("reference", "numba", "torch")
 SMALL = dict(voxel_size_m=0.01, workspace_lo_m=(-0.2, -0.2, -0.2),
@@ -146,6 +146,25 @@ def test_numba_and_torch_agree_with_reference(gain: str, region: str) -> None:
         got = gains_of(backend, grid, origins, dirs, config)
         np.testing.assert_allclose(got, expected, rtol=1e-7, err_msg=backend)
         assert np.argmax(got) == np.argmax(expected), backend
+
+
+
+def test_empty_space_skipping_keeps_the_reference_gains() -> None:
+    """On a real, mostly empty map (one plane observed) the numba kernel skips the
+    4^3-voxel blocks that hold no counted or opaque voxel, and its gains stay the
+    reference's."""
+    config = VoxelNBVConfig(**SMALL)  # the authors' gain on the surface region
+    grid = observed_plane_grid(config)
+    region = surface_region(grid.log_odds, config.surface_margin_voxels)
+    assert _gain_blocks(grid.log_odds, region).mean() < 0.2  # most samples are skipped
+    poses = [look_at(np.array([0.45 * np.cos(a), 0.45 * np.sin(a), 0.02]), np.zeros(3))
+             for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
+    camera = CameraIntrinsics(width_px=64, height_px=48, hfov_deg=60.0)
+    origins, dirs = candidate_rays(poses, camera, config)
+    expected = gains_of("reference", grid, origins, dirs, config)
+    assert np.ptp(expected) > 0.1 * expected.max()  # views differ: the test can tell
+    np.testing.assert_allclose(gains_of("numba", grid, origins, dirs, config), expected,
+                               rtol=1e-9)
 
 
 # --------------------------------------------------------------------------- the map

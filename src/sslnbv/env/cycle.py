@@ -16,7 +16,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sslnbv.geometry.camera import CameraIntrinsics
-from sslnbv.geometry.metrics import ViewNovelty, count_scale, get_label, intersection_mask, share
+from sslnbv.geometry.metrics import (
+    ViewNovelty,
+    count_scale,
+    get_label,
+    intersection_mask,
+    search_tree,
+    share,
+)
 from sslnbv.geometry.path import path_lengths_m
 from sslnbv.geometry.pose import Pose
 from sslnbv.world.mesh import ORGANS
@@ -201,8 +208,11 @@ class ReconstructionCycle:
         if len(fresh):
             self._update_novel(fresh)
         if self._covered is not None and self.ground_truth is not None and len(fresh):
-            self._covered |= intersection_mask(self.ground_truth, fresh, self.delta_m)
-            # ^ R only grows through P^n: points of P^c already in P^a add no coverage.
+            # R only grows through P^n (points of P^c already in P^a add no coverage), and
+            # only at P^o points not yet covered: late in a cycle a tenth of P^o.
+            todo = np.flatnonzero(~self._covered)
+            self._covered[todo] = intersection_mask(self.ground_truth[todo], fresh,
+                                                    self.delta_m)
         if self._covered is not None:
             s.recon_ratio.append(float(self._covered.mean()))
             self._record_organ_ratios()
@@ -248,7 +258,7 @@ class ReconstructionCycle:
     def _update_novel(self, fresh: np.ndarray) -> None:
         if not self._novel:
             return
-        tree = cKDTree(fresh)
+        tree = search_tree(fresh)
         for view, mask in self._novel.items():
             still = np.flatnonzero(mask)
             if len(still):
@@ -334,7 +344,7 @@ class ReconstructionCycle:
         if len(self._fresh[k]) == 0 or len(cloud) == 0:
             return np.zeros(len(cloud), dtype=bool)
         if k not in self._fresh_trees:
-            self._fresh_trees[k] = cKDTree(self._fresh[k])
+            self._fresh_trees[k] = search_tree(self._fresh[k])
         return intersection_mask(cloud, self._fresh_trees[k], self.delta_m)
 
     def coverage_gain(self, view: int) -> float:
@@ -360,7 +370,7 @@ class ReconstructionCycle:
 
     def _acc_reference(self) -> cKDTree | np.ndarray:
         if self._acc_tree is None and len(self.state.accumulated):
-            self._acc_tree = cKDTree(self.state.accumulated)
+            self._acc_tree = search_tree(self.state.accumulated)
         return self._acc_tree if self._acc_tree is not None else self.state.accumulated
 
     def _check_view(self, view: int) -> None:

@@ -31,11 +31,21 @@ PLANT_AREA_M2 = 0.35
 view of a plant can show at most."""
 
 
+def search_tree(points: np.ndarray) -> cKDTree:
+    """A k-d tree of (n, 3) ``points`` for one cycle step's queries.
+
+    Built unbalanced and uncompacted: twice as fast to build (a 57k-point P^a: 7 ms
+    against 15 ms) and no slower to query, and a cycle rebuilds P^a's tree every step.
+    Queries return the same neighbours as a balanced tree's.
+    """
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
+
+
 def _tree(reference: Reference) -> cKDTree | None:
     if isinstance(reference, cKDTree):
         return reference if reference.n > 0 else None
     ref = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
-    return cKDTree(ref) if len(ref) else None
+    return search_tree(ref) if len(ref) else None
 
 
 def intersection_mask(points: np.ndarray, reference: Reference, delta_m: float) -> np.ndarray:

@@ -175,6 +175,21 @@ def _sample_terms(
     return weight, transmit
 
 
+@numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _clip_axis(origin: float, direction: float, lo: float, hi: float, t_enter: float,
+               t_exit: float) -> tuple[float, float]:
+    """``(t_enter, t_exit)`` narrowed to where the ray lies between ``lo`` and ``hi`` on
+    one axis (``t_enter > t_exit``: never)."""
+    if direction != 0.0:
+        t0, t1 = (lo - origin) / direction, (hi - origin) / direction
+        if t0 > t1:
+            t0, t1 = t1, t0
+        return max(t_enter, t0), min(t_exit, t1)
+    if origin < lo or origin > hi:
+        return np.inf, -np.inf
+    return t_enter, t_exit
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
 def _slab_interval(
     origin: np.ndarray, direction: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -182,15 +197,7 @@ def _slab_interval(
     """Ray parameters where ``origin + t * direction`` enters and leaves the box."""
     t_enter, t_exit = -np.inf, np.inf
     for a in range(3):
-        if direction[a] != 0.0:
-            t0 = (lo[a] - origin[a]) / direction[a]
-            t1 = (hi[a] - origin[a]) / direction[a]
-            if t0 > t1:
-                t0, t1 = t1, t0
-            t_enter = max(t_enter, t0)
-            t_exit = min(t_exit, t1)
-        elif origin[a] < lo[a] or origin[a] > hi[a]:
-            return np.inf, -np.inf
+        t_enter, t_exit = _clip_axis(origin[a], direction[a], lo[a], hi[a], t_enter, t_exit)
     return t_enter, t_exit
 
 
@@ -199,9 +206,10 @@ def _ray_gain(
     log_odds: np.ndarray, lo: np.ndarray, hi: np.ndarray, voxel_size_m: float,
     origin: np.ndarray, direction: np.ndarray, depths_m: np.ndarray, depth_step_m: float,
     gain_kind: int, unknown_lo: float, unknown_hi: float, region: np.ndarray,
-    use_region: bool,
+    use_region: bool, blocks: np.ndarray, use_blocks: bool,
 ) -> float:
-    """Gain of one ray; only the samples inside the grid's box are visited."""
+    """Gain of one ray; only the samples inside the grid's box are visited, and with
+    ``use_blocks`` only those in a block of :func:`_gain_blocks`."""
     t_enter, t_exit = _slab_interval(origin, direction, lo, hi)
     if t_exit < t_enter:
         return 0.0
@@ -222,6 +230,9 @@ def _ray_gain(
         iz = int(np.floor((origin[2] + t * direction[2] - lo[2]) / voxel_size_m))
         if ix < 0 or iy < 0 or iz < 0 or ix >= nx or iy >= ny or iz >= nz:
             continue
+        if use_blocks and not blocks[ix >> _BLOCK_SHIFT, iy >> _BLOCK_SHIFT,
+                                     iz >> _BLOCK_SHIFT]:
+            continue  # adds nothing, transmits exactly 1: skipping it is exact
         value = np.float64(log_odds[ix, iy, iz])  # float32 maths would cost 1e-7 rel.
         if value != last_value:
             last_value = value
@@ -239,7 +250,7 @@ def _numba_ray_gains(
     log_odds: np.ndarray, lo: np.ndarray, hi: np.ndarray, voxel_size_m: float,
     ray_origins_m: np.ndarray, ray_directions: np.ndarray, depths_m: np.ndarray,
     depth_step_m: float, gain_kind: int, unknown_lo: float, unknown_hi: float,
-    region: np.ndarray, use_region: bool,
+    region: np.ndarray, use_region: bool, blocks: np.ndarray, use_blocks: bool,
 ) -> np.ndarray:
     """(c, r) gain of every ray of every candidate."""
     n_cand, n_rays = ray_directions.shape[0], ray_directions.shape[1]
@@ -248,7 +259,8 @@ def _numba_ray_gains(
         c, r = flat // n_rays, flat % n_rays
         out[c, r] = _ray_gain(log_odds, lo, hi, voxel_size_m, ray_origins_m[c],
                               ray_directions[c, r], depths_m, depth_step_m,
-                              gain_kind, unknown_lo, unknown_hi, region, use_region)
+                              gain_kind, unknown_lo, unknown_hi, region, use_region,
+                              blocks, use_blocks)
     return out
 
 
@@ -279,18 +291,48 @@ def numba_candidate_gains(
     hi = lo + np.array(log_odds.shape) * voxel_size_m
     use_region = region is not None
     region = np.ascontiguousarray(region, dtype=np.uint8) if use_region else _NO_REGION
+    # Empty-space skipping where it is exact: the region decides which entropy counts,
+    # and the transmittance-entropy opacity of any p < 0.5 is exactly 0.
+    use_blocks = use_region and gain_kind == GAIN_TRANSMITTANCE_ENTROPY
+    blocks = _gain_blocks(log_odds, region) if use_blocks else _NO_REGION
     per_ray = _numba_ray_gains(
         log_odds, lo, hi, float(voxel_size_m),
         np.ascontiguousarray(ray_origins_m, dtype=np.float64),
         np.ascontiguousarray(ray_directions, dtype=np.float64),
         np.ascontiguousarray(sample_depths_m, dtype=np.float64),
         _uniform_step(sample_depths_m), int(gain_kind), float(unknown_lo), float(unknown_hi),
-        region, use_region,
+        region, use_region, blocks, use_blocks,
     )
     return per_ray.sum(axis=1)
 
 
 _NO_REGION = np.ones((1, 1, 1), dtype=np.uint8)  # a typed stand-in the kernel never reads
+
+_BLOCK_SHIFT = 2
+"""Blocks of :func:`_gain_blocks` are 2**2 = 4 voxels on a side."""
+
+
+@numba.njit(cache=True, parallel=True)
+def _gain_blocks(log_odds: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """(nx/4, ny/4, nz/4) uint8, 1 for the 4^3-voxel blocks that hold a voxel in
+    ``region`` or one with p >= 0.5 (log-odds >= 0).
+
+    A sample anywhere else adds no entropy (outside the region) and, under the
+    transmittance-entropy gain, transmits exactly 1 (its opacity sigmoid is clipped to 0),
+    so the ray kernel skips it with the same result bit for bit. The blocks fit in cache
+    where the grid (tens of MB) does not: scoring is two to three times faster.
+    """
+    nx, ny, nz = log_odds.shape
+    size = 1 << _BLOCK_SHIFT
+    out = np.zeros(((nx + size - 1) >> _BLOCK_SHIFT, (ny + size - 1) >> _BLOCK_SHIFT,
+                    (nz + size - 1) >> _BLOCK_SHIFT), dtype=np.uint8)
+    for bi in numba.prange(out.shape[0]):  # each task owns one slab of blocks
+        for i in range(bi * size, min((bi + 1) * size, nx)):
+            for j in range(ny):
+                for k in range(nz):
+                    if region[i, j, k] or log_odds[i, j, k] >= 0.0:
+                        out[bi, j >> _BLOCK_SHIFT, k >> _BLOCK_SHIFT] = 1
+    return out
 
 
 # --------------------------------------------------------------------------- torch
@@ -385,26 +427,41 @@ def surface_region(log_odds: np.ndarray, radius_voxels: int) -> np.ndarray:
     span = np.arange(-r, r + 1)
     offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
     offsets = offsets[(offsets**2).sum(axis=1) <= r * r]
-    occupied = np.argwhere(log_odds > 0.0)
     region = np.zeros(log_odds.shape, dtype=np.uint8)
-    _mark_offsets(region, occupied, offsets)
+    _dilate_occupied(region, log_odds, offsets)
     return region
 
 
 @numba.njit(cache=True)
-def _mark_offsets(region: np.ndarray, centres: np.ndarray, offsets: np.ndarray) -> None:
-    """Set ``region`` to 1 at every ``centre + offset`` inside the grid."""
+def _dilate_occupied(region: np.ndarray, log_odds: np.ndarray, offsets: np.ndarray) -> None:
+    """Set ``region`` to 1 at every ``offset`` from a voxel with log-odds > 0 (one pass
+    over the grid: ``np.argwhere`` on it cost 40 ms a step)."""
     nx, ny, nz = region.shape
-    for n in range(len(centres)):
-        for m in range(len(offsets)):
-            i = centres[n, 0] + offsets[m, 0]
-            j = centres[n, 1] + offsets[m, 1]
-            k = centres[n, 2] + offsets[m, 2]
-            if 0 <= i < nx and 0 <= j < ny and 0 <= k < nz:
-                region[i, j, k] = 1
+    for ci in range(nx):
+        for cj in range(ny):
+            for ck in range(nz):
+                if not log_odds[ci, cj, ck] > 0.0:  # NaN is not occupied
+                    continue
+                for m in range(len(offsets)):
+                    i, j, k = ci + offsets[m, 0], cj + offsets[m, 1], ck + offsets[m, 2]
+                    if 0 <= i < nx and 0 <= j < ny and 0 <= k < nz:
+                        region[i, j, k] = 1
 
 
 # --------------------------------------------------------------------------- map update
+
+
+@numba.njit(cache=True, inline="always", fastmath=_FASTMATH)
+def _dda_axis(start: float, seg: float, lo: float, voxel_size_m: float, n: int,
+              t_enter: float) -> tuple[int, int, float, float]:
+    """One axis of the 3D DDA: (first voxel index, step, t of the first face crossing,
+    t between two crossings)."""
+    i = min(max(int(np.floor((start + t_enter * seg - lo) / voxel_size_m)), 0), n - 1)
+    if seg > 0.0:
+        return i, 1, (lo + (i + 1) * voxel_size_m - start) / seg, voxel_size_m / seg
+    if seg < 0.0:
+        return i, -1, (lo + i * voxel_size_m - start) / seg, -voxel_size_m / seg
+    return i, 0, np.inf, np.inf
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -412,41 +469,44 @@ def _mark_traversed(
     flags: np.ndarray, lo: np.ndarray, hi: np.ndarray, voxel_size_m: float,
     start_m: np.ndarray, end_m: np.ndarray,
 ) -> None:
-    """Set ``flags`` to 1 in every voxel the segment start -> end crosses (3D DDA)."""
-    seg = end_m - start_m
-    t_enter, t_exit = _slab_interval(start_m, seg, lo, hi)
+    """Set ``flags`` to 1 in every voxel the segment start -> end crosses (3D DDA).
+
+    Scalars only, no per-ray arrays: a scan casts some 80,000 rays, and the arrays'
+    allocations made this kernel four times slower.
+    """
+    sx, sy, sz = end_m[0] - start_m[0], end_m[1] - start_m[1], end_m[2] - start_m[2]
+    t_enter, t_exit = _clip_axis(start_m[0], sx, lo[0], hi[0], -np.inf, np.inf)
+    t_enter, t_exit = _clip_axis(start_m[1], sy, lo[1], hi[1], t_enter, t_exit)
+    t_enter, t_exit = _clip_axis(start_m[2], sz, lo[2], hi[2], t_enter, t_exit)
     t_enter, t_exit = max(t_enter, 0.0), min(t_exit, 1.0)
     if t_exit < t_enter:
         return
-    shape = flags.shape
-    idx = np.empty(3, dtype=np.int64)
-    step = np.zeros(3, dtype=np.int64)
-    t_max = np.full(3, np.inf)
-    t_delta = np.full(3, np.inf)
-    for a in range(3):
-        x = start_m[a] + t_enter * seg[a]
-        idx[a] = min(max(int(np.floor((x - lo[a]) / voxel_size_m)), 0), shape[a] - 1)
-        if seg[a] > 0.0:
-            step[a] = 1
-            t_max[a] = (lo[a] + (idx[a] + 1) * voxel_size_m - start_m[a]) / seg[a]
-            t_delta[a] = voxel_size_m / seg[a]
-        elif seg[a] < 0.0:
-            step[a] = -1
-            t_max[a] = (lo[a] + idx[a] * voxel_size_m - start_m[a]) / seg[a]
-            t_delta[a] = -voxel_size_m / seg[a]
-    for _ in range(shape[0] + shape[1] + shape[2] + 3):
-        flags[idx[0], idx[1], idx[2]] = 1
-        a = 0
-        if t_max[1] < t_max[a]:
-            a = 1
-        if t_max[2] < t_max[a]:
-            a = 2
-        if t_max[a] > t_exit:
-            return
-        idx[a] += step[a]
-        if idx[a] < 0 or idx[a] >= shape[a]:
-            return
-        t_max[a] += t_delta[a]
+    nx, ny, nz = flags.shape
+    ix, stx, tx, dx = _dda_axis(start_m[0], sx, lo[0], voxel_size_m, nx, t_enter)
+    iy, sty, ty, dy = _dda_axis(start_m[1], sy, lo[1], voxel_size_m, ny, t_enter)
+    iz, stz, tz, dz = _dda_axis(start_m[2], sz, lo[2], voxel_size_m, nz, t_enter)
+    for _ in range(nx + ny + nz + 3):
+        flags[ix, iy, iz] = 1
+        # Step along the axis whose next face is nearest (ties: the lowest axis).
+        if ty < tx:
+            axis = 2 if tz < ty else 1
+        else:
+            axis = 2 if tz < tx else 0
+        if axis == 0:
+            ix += stx
+            if tx > t_exit or ix < 0 or ix >= nx:
+                return
+            tx += dx
+        elif axis == 1:
+            iy += sty
+            if ty > t_exit or iy < 0 or iy >= ny:
+                return
+            ty += dy
+        else:
+            iz += stz
+            if tz > t_exit or iz < 0 or iz >= nz:
+                return
+            tz += dz
 
 
 @numba.njit(cache=True, parallel=True, fastmath=_FASTMATH)
