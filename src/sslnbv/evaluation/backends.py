@@ -9,28 +9,14 @@ records; only the order in which they finish differs.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from functools import partial
+from dataclasses import dataclass
 from typing import Any, Protocol
 
-from sslnbv.env.factory import CycleFactory
-from sslnbv.evaluation.harness import CycleRecord, Episode, StopRule, run_episodes
+from sslnbv.evaluation.harness import CycleRecord, EpisodeBatch, run_batches
 from sslnbv.ray_support import check_backend
 
 Done = Callable[[int, CycleRecord], None]
 """Called with (batch index, record) for every finished cycle."""
-
-
-@dataclass(frozen=True)
-class EpisodeBatch:
-    """Episodes run by one planner, built with ``planner_kwargs`` (``move_cost_per_m``
-    included), on ``factory``; ``stop`` may end their cycles early."""
-
-    factory: CycleFactory
-    planner: str
-    episodes: list[Episode]
-    planner_kwargs: dict[str, Any] = field(default_factory=dict)
-    stop: StopRule | None = None
 
 
 class Backend(Protocol):
@@ -48,15 +34,13 @@ class Backend(Protocol):
 
 @dataclass(frozen=True)
 class LocalBackend:
-    """One batch after another, each over a pool of ``workers`` processes."""
+    """Every batch over one pool of ``workers`` processes (:func:`run_batches`)."""
 
     workers: int | None = None
     """Worker processes (default: all cores)."""
 
     def run(self, batches: list[EpisodeBatch], done: Done) -> None:
-        for i, b in enumerate(batches):
-            run_episodes(b.factory, b.planner, b.episodes, b.planner_kwargs, self.workers,
-                         stop=b.stop, on_record=partial(done, i))
+        run_batches(batches, self.workers, done)
 
     def map(self, fn: Callable[..., Any], calls: list[tuple]) -> list[Any]:
         return [fn(*args) for args in calls]

@@ -19,7 +19,13 @@ import numpy as np
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.figures import plot_recon_curves
-from sslnbv.evaluation.harness import plan_episodes, run_episodes, summary_of
+from sslnbv.evaluation.harness import (
+    EpisodeBatch,
+    plan_episodes,
+    run_batches,
+    run_episodes,
+    summary_of,
+)
 from sslnbv.evaluation.stats import mean_ci95, paired_comparison, views_to_text
 from sslnbv.learning.checkpoint import checkpoint_label
 from sslnbv.progress import progress_bar
@@ -28,8 +34,8 @@ from sslnbv.world.scenarios import get_scenario
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """What the demo runs; the defaults took 381 s on two quiet cores (the planners'
-    200 cycles about 340 s of it)."""
+    """What the demo runs; the defaults took 268 s on two cores (the planners' 200 cycles,
+    in one pool of two workers, 218 s of it)."""
 
     network: str = "s1-fold1"
     """The shipped network (:mod:`sslnbv.learning.pretrained`) of S1 fold ``fold``."""
@@ -67,14 +73,16 @@ def compare_planners(cfg: DemoConfig, out_dir: Path, seed: int, workers: int | N
     test = s1.test_plants(cfg.fold)
     episodes = plan_episodes(s1, {cfg.fold: test}, cfg.cycles, seed)
     factory = CycleFactory(s1, test, label=checkpoint_label(cfg.network))
-    runs = [("sslnbv", {"checkpoint": cfg.network})] + [(b, {}) for b in cfg.baselines]
+    batches = [EpisodeBatch(factory, "sslnbv", episodes, {"checkpoint": cfg.network})] + [
+        EpisodeBatch(factory, b, episodes) for b in cfg.baselines]
+    with progress_bar("demo: planners on S1 test plants", len(batches) * len(episodes)) as tick:
+        results = run_batches(batches, workers, lambda *_: tick())
     recon, summaries = {}, []
-    with progress_bar("demo: planners on S1 test plants", len(runs) * len(episodes)) as tick:
-        for name, kwargs in runs:
-            records = run_episodes(factory, name, episodes, kwargs, workers, tick)
-            recon[name] = np.array([r.recon_ratio for r in records])
-            summaries.append({**summary_of(records, "s1", name),
-                              "label": "SSL-NBV (shipped)" if name == "sslnbv" else name})
+    for batch, records in zip(batches, results, strict=True):
+        name = batch.planner
+        recon[name] = np.array([r.recon_ratio for r in records])
+        summaries.append({**summary_of(records, "s1", name),
+                          "label": "SSL-NBV (shipped)" if name == "sslnbv" else name})
     plot_recon_curves(summaries, out_dir / "recon_ratio.png",
                       f"S1 fold {cfg.fold} test plants {', '.join(test)}: {cfg.cycles} "
                       "paired cycles, mean and 95 % CI")

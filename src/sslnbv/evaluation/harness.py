@@ -16,6 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -173,12 +174,27 @@ def run_episode(factory: CycleFactory, episode: Episode, planner: Planner,
 # -- parallel execution: one factory and planner per worker process ----------------------
 MIN_EPISODES_PER_POOL = 8
 """Fewer episodes run in this process: starting workers (imports, plants) costs ~10 s."""
-_WORKER: tuple[CycleFactory, Planner, StopRule | None] | None = None
 
 
-def _init_worker(factory: CycleFactory, planner_name: str, planner: PlannerFactory,
-                 planner_kwargs: dict, stop: StopRule | None) -> None:
-    """``planner`` comes pickled by reference, so a planner registered at run time (by a
+@dataclass(frozen=True)
+class EpisodeBatch:
+    """Episodes run by one planner, built with ``planner_kwargs`` (``move_cost_per_m``
+    included), on ``factory``; ``stop`` may end their cycles early."""
+
+    factory: CycleFactory
+    planner: str
+    episodes: list[Episode]
+    planner_kwargs: dict[str, Any] = field(default_factory=dict)
+    stop: StopRule | None = None
+
+
+_WORKER: list[tuple[CycleFactory, str, dict, StopRule | None]] = []
+_PLANNERS: dict[int, Planner] = {}  # a worker's planner of each batch, built on first use
+
+
+def _init_worker(specs: list[tuple[CycleFactory, str, PlannerFactory, dict, StopRule | None]]
+                 ) -> None:
+    """Each planner comes pickled by reference, so a planner registered at run time (by a
     script or a test module) is registered in the worker too."""
     global _WORKER
     try:
@@ -187,14 +203,54 @@ def _init_worker(factory: CycleFactory, planner_name: str, planner: PlannerFacto
         torch.set_num_threads(1)  # workers already use every core
     except ImportError:
         pass
-    register_planner(planner_name)(planner)
-    _WORKER = (factory, make_planner(planner_name, **planner_kwargs), stop)
+    for _, name, planner, _, _ in specs:
+        register_planner(name)(planner)
+    _WORKER = [(factory, name, kwargs, stop) for factory, name, _, kwargs, stop in specs]
 
 
-def _run_in_worker(episode: Episode) -> CycleRecord:
-    assert _WORKER is not None
-    factory, planner, stop = _WORKER
-    return run_episode(factory, episode, planner, stop)
+def _run_in_worker(task: tuple[int, Episode]) -> CycleRecord:
+    batch, episode = task
+    factory, name, kwargs, stop = _WORKER[batch]
+    if batch not in _PLANNERS:
+        _PLANNERS[batch] = make_planner(name, **kwargs)
+    return run_episode(factory, episode, _PLANNERS[batch], stop)
+
+
+def run_batches(batches: list[EpisodeBatch], workers: int | None = None,
+                done: Callable[[int, CycleRecord], None] | None = None
+                ) -> list[list[CycleRecord]]:
+    """Every episode of every batch over one pool of ``workers`` processes (default: all
+    cores), ``done(batch index, record)`` after each. Each batch's records come back in
+    episode order whatever the number of workers.
+
+    One pool for all the planners of a comparison: a pool costs ~10 s to start and leaves
+    cores idle over its last cycles, once per call instead of once per planner.
+    """
+    planners = [make_planner(b.planner, **b.planner_kwargs)  # bad names and paths fail here
+                for b in batches]
+    tasks = [(i, e) for i, b in enumerate(batches) for e in b.episodes]
+    workers = min(workers or os.cpu_count() or 1, len(tasks)) or 1
+    if any(b.factory.sensor is not None for b in batches):
+        workers = 1  # one robot
+    records: list[list[CycleRecord]] = [[] for _ in batches]
+
+    def keep(i: int, record: CycleRecord) -> None:
+        records[i].append(record)
+        if done is not None:
+            done(i, record)
+
+    if workers == 1 or len(tasks) < MIN_EPISODES_PER_POOL:
+        for i, e in tasks:
+            keep(i, run_episode(batches[i].factory, e, planners[i], batches[i].stop))
+        return records
+    specs = [(b.factory, b.planner, planner_factory(b.planner), b.planner_kwargs, b.stop)
+             for b in batches]
+    ctx = get_context("spawn")  # fork is unsafe with torch / Open3D threads
+    with ProcessPoolExecutor(workers, ctx, _init_worker, (specs,)) as ex:
+        for (i, _), record in zip(tasks, ex.map(_run_in_worker, tasks, chunksize=1),
+                                  strict=True):
+            keep(i, record)
+    return records
 
 
 def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episode],
@@ -205,23 +261,10 @@ def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episod
     """Run ``episodes`` with a planner, over ``workers`` processes (default: all cores);
     ``progress()`` and ``on_record(record)`` are called after each episode, ``stop`` may
     end cycles early. ``planner_kwargs`` go to :func:`~sslnbv.planners.base.make_planner`
-    (``move_cost_per_m`` included).
-
-    Results come back in episode order whatever the number of workers.
+    (``move_cost_per_m`` included). One batch of :func:`run_batches`.
     """
-    kwargs = planner_kwargs or {}
-    workers = min(workers or os.cpu_count() or 1, len(episodes)) or 1
-    if factory.sensor is not None:
-        workers = 1  # one robot
-    planner = make_planner(planner_name, **kwargs)  # here: bad names and paths fail clearly
-    if workers == 1 or len(episodes) < MIN_EPISODES_PER_POOL:
-        return [_done(run_episode(factory, e, planner, stop), progress, on_record)
-                for e in episodes]
-    ctx = get_context("spawn")  # fork is unsafe with torch / Open3D threads
-    init = (factory, planner_name, planner_factory(planner_name), kwargs, stop)
-    with ProcessPoolExecutor(workers, ctx, _init_worker, init) as ex:
-        return [_done(r, progress, on_record)
-                for r in ex.map(_run_in_worker, episodes, chunksize=1)]
+    batch = EpisodeBatch(factory, planner_name, episodes, planner_kwargs or {}, stop)
+    return run_batches([batch], workers, lambda _, r: _done(r, progress, on_record))[0]
 
 
 def _done(record: CycleRecord, progress: Callable[[], None] | None,
