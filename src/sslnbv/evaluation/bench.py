@@ -100,15 +100,13 @@ def bench_novelty(n_view: int, n_accumulated: int, repeats: int, delta_m: float 
     The cycle keeps P^a's tree between the IG queries of one state (an oracle's 33), so
     the query alone is what one IG costs and the build is paid once per fused view.
     """
-    from scipy.spatial import cKDTree
-
-    from sslnbv.geometry.metrics import information_gain
+    from sslnbv.geometry.metrics import information_gain, search_tree
 
     rng = np.random.default_rng(seed)
     acc, view = surface_cloud(n_accumulated, rng), surface_cloud(n_view, rng)
-    tree = cKDTree(acc)
+    tree = search_tree(acc)  # the tree the cycle builds
     return {"query_s": median_time(lambda: information_gain(view, tree, delta_m), repeats),
-            "build_s": median_time(lambda: cKDTree(acc), repeats)}
+            "build_s": median_time(lambda: search_tree(acc), repeats)}
 
 
 def bench_cycle_steps(cycle, repeats: int) -> dict:
@@ -121,18 +119,17 @@ def bench_cycle_steps(cycle, repeats: int) -> dict:
     so the sum overstates the cycle by one query (``novelty_s`` is that query's size).
     The reconstruction ratio R, which the cycle also updates, is evaluation, not a step.
     """
-    from scipy.spatial import cKDTree
-
-    from sslnbv.geometry.metrics import fuse, information_gain
+    from sslnbv.geometry.metrics import fuse, information_gain, search_tree
 
     source, delta = cycle.source, cycle.delta_m
     pose, acc = cycle.candidates[next_view(cycle)], cycle.state.accumulated
     rng = np.random.default_rng(0)
     cloud = source.sensor.capture(source.scene, pose, rng)
-    tree = cKDTree(acc)
+    tree = search_tree(acc)
     return {
         "capture": median_time(lambda: source.sensor.capture(source.scene, pose, rng), repeats),
-        "measure_ig": median_time(lambda: information_gain(cloud, cKDTree(acc), delta), repeats),
+        "measure_ig": median_time(lambda: information_gain(cloud, search_tree(acc), delta),
+                                  repeats),
         "fuse": median_time(lambda: fuse(acc, cloud, delta, tree), repeats),
         "points_view": len(cloud), "points_accumulated": len(acc),
     }
