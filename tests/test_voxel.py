@@ -148,7 +148,6 @@ def test_numba_and_torch_agree_with_reference(gain: str, region: str) -> None:
         assert np.argmax(got) == np.argmax(expected), backend
 
 
-
 def test_empty_space_skipping_keeps_the_reference_gains() -> None:
     """On a real, mostly empty map (one plane observed) the numba kernel skips the
     4^3-voxel blocks that hold no counted or opaque voxel, and its gains stay the

@@ -171,7 +171,7 @@ def run_episode(factory: CycleFactory, episode: Episode, planner: Planner,
     return record
 
 
-# -- parallel execution: one factory and planner per worker process ----------------------
+# -- parallel execution: every batch's factory and planner in each worker process -------
 MIN_EPISODES_PER_POOL = 8
 """Fewer episodes run in this process: starting workers (imports, plants) costs ~10 s."""
 
