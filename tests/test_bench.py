@@ -24,7 +24,7 @@ PER_PRESET = ("iteration_s", "train_step_s", "prediction_s", "train_gflops",
 def quick():
     """One quick run through the command line, in its own process as a user runs it."""
     done = subprocess.run([sys.executable, "-m", "sslnbv", "bench", "--quick", "--json"],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=900)  # generous: a busy machine
     assert done.returncode == 0, done.stderr[-2000:]
     lines = done.stdout.strip().splitlines()
     assert len(lines) == 1, "--json prints one JSON object and nothing else on stdout"

@@ -8,6 +8,7 @@ import pytest
 from sslnbv.geometry.camera import CameraIntrinsics, camera_rays
 from sslnbv.geometry.cloud import (
     as_cloud,
+    query_workers,
     range_filter,
     read_ply,
     statistical_outlier_removal,
@@ -111,3 +112,14 @@ def test_camera_rays_point_forward_and_fov():
     assert centre[0] < 0 and abs(centre[1]) < 0.01
     half = np.degrees(np.arctan(np.abs(dirs[:, 1]).max() / 1.0))
     assert half == pytest.approx(35.0, abs=0.2)
+
+
+@pytest.mark.parametrize(("value", "workers"), [("1", 1), ("3", 3), ("0", 1), ("", -1),
+                                                ("2,1", -1), (None, -1)])
+def test_query_workers_follow_omp_num_threads(monkeypatch, value, workers):
+    """A pool worker (OMP_NUM_THREADS=1) queries on one thread; unset means every core."""
+    if value is None:
+        monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("OMP_NUM_THREADS", value)
+    assert query_workers() == workers

@@ -197,10 +197,11 @@ def _init_worker(specs: list[tuple[CycleFactory, str, PlannerFactory, dict, Stop
     """Each planner comes pickled by reference, so a planner registered at run time (by a
     script or a test module) is registered in the worker too."""
     global _WORKER
+    os.environ["OMP_NUM_THREADS"] = "1"  # workers already use every core: k-d tree queries
     try:
         import torch
 
-        torch.set_num_threads(1)  # workers already use every core
+        torch.set_num_threads(1)
     except ImportError:
         pass
     for _, name, planner, _, _ in specs:

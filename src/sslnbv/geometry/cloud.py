@@ -6,6 +6,7 @@ Clouds are plain ``(n, 3) float64`` arrays in metres; functions return new array
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -88,6 +89,19 @@ def range_filter(
     return p[(d >= min_m) & (d <= max_m)]
 
 
+def query_workers() -> int:
+    """Threads of a k-d tree query (SciPy's ``workers``): ``OMP_NUM_THREADS`` where it is
+    set, the knob that limits torch and BLAS too, else every core (-1).
+
+    A process pool with one worker per core sets it to 1 in its workers, so a query does
+    not start as many threads as there are cores in each of them.
+    """
+    try:
+        return max(int(os.environ.get("OMP_NUM_THREADS", "")), 1)
+    except ValueError:  # unset, empty, or a nested list such as "2,1"
+        return -1
+
+
 def statistical_outlier_removal(
     points: np.ndarray, n_neighbors: int = 20, std_ratio: float = 2.0
 ) -> np.ndarray:
@@ -98,7 +112,7 @@ def statistical_outlier_removal(
     p = as_cloud(points)
     if len(p) <= n_neighbors:
         return p
-    dist, _ = cKDTree(p).query(p, k=n_neighbors + 1, workers=-1)
+    dist, _ = cKDTree(p).query(p, k=n_neighbors + 1, workers=query_workers())
     mean_d = dist[:, 1:].mean(axis=1)
     return p[mean_d <= mean_d.mean() + std_ratio * mean_d.std()]
 

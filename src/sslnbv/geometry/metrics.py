@@ -24,6 +24,8 @@ from typing import TypeAlias
 import numpy as np
 from scipy.spatial import cKDTree
 
+from sslnbv.geometry.cloud import query_workers
+
 Reference: TypeAlias = np.ndarray | cKDTree
 
 PLANT_AREA_M2 = 0.35
@@ -68,7 +70,8 @@ def intersection_mask(points: np.ndarray, reference: Reference, delta_m: float) 
     tree = _tree(reference)
     if tree is None or len(pts) == 0:
         return np.zeros(len(pts), dtype=bool)
-    dist, _ = tree.query(pts, k=1, distance_upper_bound=delta_m * (1 + 1e-9), workers=-1)
+    dist, _ = tree.query(pts, k=1, distance_upper_bound=delta_m * (1 + 1e-9),
+                         workers=query_workers())
     return dist <= delta_m
 
 
