@@ -57,6 +57,8 @@ def test_scan_gives_ig_and_rising_ratio(tmp_path):
      "--backend must be one of local, ray"),
     (("train", "--method", "pcnbv", "--actors", "2", "--out", "{tmp}/t"), "--method sslnbv"),
     (("sweep", "{tmp}/missing.toml", "--out", "{tmp}/s"), "missing.toml"),
+    (("average", "s1-fold1", "--out", "{tmp}/a.pt"), "at least two checkpoints"),
+    (("average", "s1-fold1", "s1-fold2", "--out", "{tmp}"), "is a folder"),
     (("sweep", "{tmp}/grid.toml", "--out", "{tmp}/s"), "SweepSpec has no field(s) ['budget']"),
 ])
 def test_bad_input_gives_one_clear_error(args, message, tmp_path):
@@ -94,6 +96,19 @@ def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs):
                        "--plants", toy_objs[0], "--reps", "2", "--out", tmp_path / "e", "--json")
     assert code == 0, out
     assert json_of(out)["planner"] == "sslnbv"
+
+
+def test_average_a_runs_snapshots(tmp_path, toy_objs):
+    run = tmp_path / "run"
+    code, out = invoke("train", "--preset", "tiny", "--iterations", "8", "--plants",
+                       toy_objs[1], "--set", "snapshot_at=4,8", "--out", run)
+    assert code == 0, out
+    code, out = invoke("average", run / "checkpoint-4.pt", run / "checkpoint-8.pt", "--out",
+                       run / "swa.pt", "--json")
+    assert code == 0, out
+    result = json_of(out)
+    assert [s["iteration"] for s in result["averaged_from"]] == [4, 8]
+    assert result["batchnorm_samples"] == 8 and (run / "swa.pt").is_file()
 
 
 def test_train_with_two_actors_in_turn(tmp_path, toy_objs):

@@ -447,6 +447,29 @@ def train(
 
 
 @command
+def average(
+    checkpoints: list[Path] = typer.Argument(..., help="Snapshots of one run, oldest first "
+                                             "(e.g. RUN/checkpoint-5000.pt ... "
+                                             "RUN/checkpoint-10000.pt)."),
+    out: Path = typer.Option(..., help="Checkpoint file to write."),
+    json_out: bool = typer.Option(False, "--json", help="Print what was done as JSON."),
+) -> None:
+    """Average a run's snapshots into one network (SWA); BatchNorm measured again."""
+    from sslnbv.learning.averaging import average_checkpoints
+
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a folder; give a checkpoint file, e.g. "
+                         f"{out / 'checkpoint-swa.pt'}")
+    result = average_checkpoints(list(checkpoints), out)
+    if json_out:
+        emit_json(result)
+    else:
+        iterations = ", ".join(str(s["iteration"]) for s in result["averaged_from"])
+        console.print(f"averaged the networks at iterations {iterations}; BatchNorm "
+                      f"measured on {result['batchnorm_samples']} replayed samples -> {out}")
+
+
+@command
 def experiment(
     name: str = typer.Argument(..., help="s1, s2 or rw."),
     budget: str = typer.Option("fast", help="tiny (minutes), fast (hours on a CPU) or paper."),

@@ -2,8 +2,8 @@
 
 Modules: ``config`` (hyperparameters and presets), ``network`` (the PC-NBV network),
 ``buffer`` (replay buffer), ``exploration`` (Eq. 1), ``losses`` (Eqs. 3-5),
-``checkpoint``, ``online`` (the seven-step loop), ``offline`` (strong supervision) and
-``planner`` (registered as ``sslnbv`` and ``pcnbv``).
+``checkpoint``, ``averaging`` (SWA of a run's snapshots), ``online`` (the seven-step
+loop), ``offline`` (strong supervision) and ``planner`` (registered as ``sslnbv`` and ``pcnbv``).
 """
 
 from sslnbv.learning.config import (
