@@ -112,6 +112,35 @@ def test_compare_command_pairs_two_evaluations(tmp_path):
     assert code == 2 and "no cycles of folds [2]" in out
 
 
+def test_per_fold_directories_compare_as_one_k_fold_result(tmp_path):
+    """'f{fold}' reads fold K's cycles from fK only (f2 also ran a fold-1 cycle, ignored):
+    the pattern equals the one 2-fold evaluation of the same cycles."""
+    import json
+
+    from sslnbv.evaluation.compare import comparison_rows
+    from sslnbv.evaluation.harness import CycleRecord, Episode, write_runs_csv
+
+    def record(fold, rep, final):
+        return CycleRecord(Episode(fold, rep, "T3", "p", 0, rep), [0, 5], [1.0, 0.4],
+                           [0.3, final], [0.01], [1.0, 0.4])
+
+    cycles = {(f, r): 0.5 + f / 10 + r / 20 for f in (1, 2) for r in range(3)}
+    layout = {"all": list(cycles), "f1": [(1, r) for r in range(3)],
+              "f2": [(2, r) for r in range(3)] + [(1, 0)]}
+    for name, keys in layout.items():
+        (tmp_path / name).mkdir()
+        final = {k: cycles[k] + (0.3 if name == "f2" and k[0] == 1 else 0) for k in keys}
+        write_runs_csv(tmp_path / name / "runs.csv", [record(*k, final[k]) for k in keys])
+        (tmp_path / name / "summary.json").write_text(json.dumps({"planner": name}))
+    rows = comparison_rows([tmp_path / "all", tmp_path / "f{fold}"])
+    assert [r["name"] for r in rows] == ["all", "f1"]
+    assert rows[1]["paired"]["n"] == 6 and rows[1]["paired"]["d_auc"] == 0.0
+    assert comparison_rows([tmp_path / "all", tmp_path / "f{fold}"], folds=[2])[1][
+        "paired"]["n"] == 3
+    with pytest.raises(FileNotFoundError, match="no directory matches"):
+        comparison_rows([tmp_path / "all", tmp_path / "g{fold}"])
+
+
 def test_calibration_table_reads_a_threshold_not_reached_as_more_than_n():
     from rich.console import Console
 

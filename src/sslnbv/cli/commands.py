@@ -332,7 +332,9 @@ def plot(
 @command
 def compare(
     dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate` "
-                                      "(same scenario, folds, reps and seed)."),
+                                      "(same scenario, folds, reps and seed); one with "
+                                      "{fold} in it, e.g. 'runs/f{fold}-sslnbv', stands "
+                                      "for one evaluation per fold."),
     names: str | None = typer.Option(None, help="A name per directory, e.g. ours,random."),
     against: int = typer.Option(0, help="Index of the directory the others are tested "
                                 "against (0: the first)."),

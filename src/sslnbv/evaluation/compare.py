@@ -3,10 +3,16 @@
 Every planner of a table must have met the same cycles (``evaluate`` with one seed draws
 episodes from ``(seed, fold, rep)`` only), so differences are tested per cycle with a
 paired t-test (:func:`~sslnbv.evaluation.stats.paired_comparison`).
+
+A directory whose path holds ``{fold}`` stands for one evaluation per fold, as separate
+training runs give them (``runs/f{fold}-sslnbv``: fold K's cycles are read from
+``runs/fK-sslnbv``), so they compare as one K-fold result.
 """
 
 from __future__ import annotations
 
+import glob
+import re
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +31,35 @@ REPORT_VIEWS = (2, 4, 6, 10)
 """Views at which a table reads R."""
 
 
+FOLD_FIELD = "{fold}"
+
+
+def fold_dirs(pattern: Path | str) -> dict[int, Path]:
+    """The existing directories of a ``{fold}`` pattern, by fold; ``{0: dir}`` for a
+    plain directory."""
+    text = str(pattern)
+    if FOLD_FIELD not in text:
+        return {0: Path(text)}
+    head, tail = (re.escape(part) for part in text.split(FOLD_FIELD, 1))
+    found = {int(m.group(1)): Path(p) for p in glob.glob(text.replace(FOLD_FIELD, "*"))
+             if (m := re.fullmatch(f"{head}([0-9]+){tail}", p))}
+    if not found:
+        raise FileNotFoundError(f"no directory matches {text} (a fold number in place of "
+                                f"{FOLD_FIELD})")
+    return dict(sorted(found.items()))
+
+
+def read_runs(d: Path | str, column: str = "recon_ratio"
+              ) -> dict[tuple[int, int], list[float]]:
+    """:func:`read_runs_csv` of a result directory, or of each fold's directory of a
+    ``{fold}`` pattern, each giving its own fold's cycles."""
+    runs = {}
+    for fold, path in fold_dirs(d).items():
+        runs.update({k: c for k, c in read_runs_csv(path / "runs.csv", column).items()
+                     if fold in (0, k[0])})
+    return runs
+
+
 def paired_curves(dirs: list[Path], folds: list[int] | None = None,
                   column: str = "recon_ratio") -> list[np.ndarray]:
     """The (cycles, views) curves of a ``runs.csv`` column (default R) of each result
@@ -36,7 +71,7 @@ def paired_curves(dirs: list[Path], folds: list[int] | None = None,
     ValueError
         If the directories did not run the same episodes (of ``folds``).
     """
-    runs = [{k: c for k, c in read_runs_csv(Path(d) / "runs.csv", column).items()
+    runs = [{k: c for k, c in read_runs(d, column).items()
              if folds is None or k[0] in folds} for d in dirs]
     keys = sorted(runs[0])
     if not keys:
@@ -59,7 +94,7 @@ def travel(dirs: list[Path], folds: list[int] | None = None, against: int = 0
         curves = paired_curves(dirs, folds, "distance_m")
     except ValueError:
         return None
-    views = [np.array([len(c) for k, c in sorted(read_runs_csv(Path(d) / "runs.csv").items())
+    views = [np.array([len(c) for k, c in sorted(read_runs(d).items())
                        if folds is None or k[0] in folds]) for d in dirs]
     return [{"views_used": float(v.mean()), "distance_m": float(d[:, -1].mean()),
              "distance_m_mean_per_view": d.mean(axis=0).tolist(),
@@ -85,7 +120,8 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
         if not known.any():
             raise ValueError(f"no cycle has values of {column} in every directory")
         curves = [c[known] for c in curves]
-    names = names or [s.get("label") or s["planner"] for s in load_summaries(dirs)]
+    names = names or [s.get("label") or s["planner"] for s in
+                      load_summaries([next(iter(fold_dirs(d).values())) for d in dirs])]
     moves: list[dict | None] = [None] * len(dirs) if found is None else list(found)
     rows = []
     for name, c, move in zip(names, curves, moves, strict=True):
