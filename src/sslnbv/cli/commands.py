@@ -295,13 +295,16 @@ def _paired_rows(dirs: list[Path], names: str | None, folds: str | None,
 
 def _scenario_of(run_dir: Path) -> str:
     """The scenario an evaluation's ``summary.json`` names ("" where it has none)."""
-    summary = run_dir / "summary.json"
+    from sslnbv.evaluation.compare import fold_dirs
+
+    summary = next(iter(fold_dirs(run_dir).values())) / "summary.json"
     return json.loads(summary.read_text()).get("scenario", "") if summary.is_file() else ""
 
 
 @command
 def plot(
-    dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate`."),
+    dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate` "
+                                      "(a {fold} pattern as in `sslnbv compare`)."),
     out: Path = typer.Option(Path("recon_ratio.png"), help="PNG to write."),
     names: str | None = typer.Option(None, help="A legend name per directory."),
     folds: str | None = typer.Option(None, help="Only these folds' cycles (paired dirs)."),
