@@ -40,6 +40,8 @@ def test_card_matches_weights(name):
     assert ckpt["train_config"]["label"] == card["label"]
     assert ckpt["iteration"] == card["iterations"]
     assert ckpt["provenance"]["plants"] == card["training_plants"]
+    averaged = [s["iteration"] for s in ckpt["provenance"].get("averaged_from", [])]
+    assert card.get("averaged_from", []) == averaged
     scenario = get_scenario(card["scenario"])
     assert set(card["training_plants"]) == set(scenario.training_plants(card["fold"]))
     assert not set(card["test_plants"]) & set(card["training_plants"])

@@ -275,7 +275,9 @@ def models(
     for col in ("name", "label", "iterations", "training plants", "test plants", "test AUC"):
         table.add_column(col)
     for c in cards:
-        table.add_row(c["name"], c["label"], str(c["iterations"]),
+        swa = c.get("averaged_from")
+        table.add_row(c["name"], c["label"], str(c["iterations"]) + (
+                      f" (SWA {min(swa)}-{max(swa)})" if swa else ""),
                       ",".join(c["training_plants"]), ",".join(c["test_plants"]),
                       f"{c['test_result']['auc']:.3f}")
     console.print(table)

@@ -64,6 +64,8 @@ def export_network(run_checkpoint: str | Path, name: str, card: dict[str, Any],
             "training_plants": prov["plants"], "n_candidates": ckpt["n_candidates"],
             "iterations": ckpt["iteration"], "annotations": ckpt["annotations"],
             "wall_time_s": round(float(ckpt["wall_time_s"]), 1), "commit": prov.get("commit"),
+            **({"averaged_from": [int(s["iteration"]) for s in prov["averaged_from"]]}
+               if "averaged_from" in prov else {}),  # sslnbv.learning.averaging (SWA)
             **card, "sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
     missing = [k for k in CARD_KEYS if full.get(k) is None]
     if missing:
