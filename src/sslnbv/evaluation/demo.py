@@ -34,8 +34,8 @@ from sslnbv.world.scenarios import get_scenario
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """What the demo runs; the defaults took 268 s on two cores (the planners' 200 cycles,
-    in one pool of two workers, 218 s of it)."""
+    """What the demo runs; the defaults took 250 s on two cores (`make demo` after set-up;
+    most of it the planners' 200 cycles, in one pool of two workers)."""
 
     network: str = "s1-fold1"
     """The shipped network (:mod:`sslnbv.learning.pretrained`) of S1 fold ``fold``."""
