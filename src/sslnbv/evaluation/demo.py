@@ -34,7 +34,7 @@ from sslnbv.world.scenarios import get_scenario
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """What the demo runs; the defaults took 250 s on two cores (`make demo` after set-up;
+    """What the demo runs; the defaults took 250-270 s on two cores (`make demo` after set-up;
     most of it the planners' 200 cycles, in one pool of two workers)."""
 
     network: str = "s1-fold1"
