@@ -297,9 +297,9 @@ def _paired_rows(dirs: list[Path], names: str | None, folds: str | None,
 
 def _scenario_of(run_dir: Path) -> str:
     """The scenario an evaluation's ``summary.json`` names ("" where it has none)."""
-    from sslnbv.evaluation.compare import fold_dirs
+    from sslnbv.evaluation.compare import first_fold_dir
 
-    summary = next(iter(fold_dirs(run_dir).values())) / "summary.json"
+    summary = first_fold_dir(run_dir) / "summary.json"
     return json.loads(summary.read_text()).get("scenario", "") if summary.is_file() else ""
 
 

@@ -49,6 +49,12 @@ def fold_dirs(pattern: Path | str) -> dict[int, Path]:
     return dict(sorted(found.items()))
 
 
+def first_fold_dir(pattern: Path | str) -> Path:
+    """One directory of ``pattern`` (its lowest fold's), for what every fold's evaluation
+    shares: its ``summary.json`` planner, label and scenario."""
+    return next(iter(fold_dirs(pattern).values()))
+
+
 def read_runs(d: Path | str, column: str = "recon_ratio"
               ) -> dict[tuple[int, int], list[float]]:
     """:func:`read_runs_csv` of a result directory, or of each fold's directory of a
@@ -121,7 +127,7 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
             raise ValueError(f"no cycle has values of {column} in every directory")
         curves = [c[known] for c in curves]
     names = names or [s.get("label") or s["planner"] for s in
-                      load_summaries([next(iter(fold_dirs(d).values())) for d in dirs])]
+                      load_summaries([first_fold_dir(d) for d in dirs])]
     moves: list[dict | None] = [None] * len(dirs) if found is None else list(found)
     rows = []
     for name, c, move in zip(names, curves, moves, strict=True):
