@@ -83,3 +83,80 @@ def test_smoke_real_environment(make_cycle, tmp_path):
         for _ in range(3):
             state = cycle.step(planner.select(state))
         assert len(set(state.history)) == 4 and 0 < state.recon_ratio[-1] <= 1
+
+
+def _s1_cycle():
+    from types import SimpleNamespace
+
+    from sslnbv.world.scenarios import get_scenario
+
+    candidates = tuple(get_scenario("s1").candidates())
+    return SimpleNamespace(candidates=candidates, n_candidates=len(candidates))
+
+
+def test_votes_over_every_turn_make_the_prediction_turn_with_the_world():
+    """With a vote at every symmetry of S1's cylinder, turning the state (cloud and V_t)
+    by one step permutes the prediction the same way: the votes see the same inputs."""
+    from types import SimpleNamespace
+
+    from sslnbv.learning.augment import candidate_symmetry, turn_points
+
+    cycle = _s1_cycle()
+    sym = candidate_symmetry(cycle.candidates)
+    planner = make_planner("sslnbv", checkpoint="s1-fold1", device=CPU,
+                           votes=len(sym.angles_rad))
+    planner.reset(cycle, np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    # exactly n_points points: every sample is the whole cloud, in some order
+    cloud = rng.normal([*sym.axis_xy_m, 0.5], 0.1, size=(planner.net.cfg.n_points, 3))
+    visited = rng.random(cycle.n_candidates) < 0.3
+    pred = planner.predict(SimpleNamespace(accumulated=cloud, visited=visited))
+    src = sym.source[1]
+    turned = planner.predict(SimpleNamespace(accumulated=turn_points(cloud, sym, 1),
+                                             visited=visited[src]))
+    np.testing.assert_allclose(turned, pred[src], rtol=0.02, atol=0.02 * np.abs(pred).max())
+    single = make_planner("sslnbv", checkpoint="s1-fold1", device=CPU)
+    single.reset(cycle, np.random.default_rng(0))
+    assert not np.allclose(single.predict(SimpleNamespace(accumulated=turn_points(cloud, sym, 1),
+                                                          visited=visited[src])), pred[src],
+                           rtol=0.02, atol=0.02 * np.abs(pred).max())
+
+
+def test_votes_need_a_symmetric_view_set():
+    from sslnbv.world.scenarios import get_scenario
+
+    candidates = tuple(get_scenario("rw").candidates())
+    planner = make_planner("sslnbv", checkpoint="s1-fold1", device=CPU, votes=4)
+    with pytest.raises(ValueError, match="no rotational symmetry"):
+        from types import SimpleNamespace
+        planner.reset(SimpleNamespace(candidates=candidates, n_candidates=33),
+                      np.random.default_rng(0))
+    with pytest.raises(ValueError, match="votes must be at least 1"):
+        make_planner("sslnbv", checkpoint="s1-fold1", device=CPU, votes=0)
+
+
+def test_votes_map_each_turn_back_to_its_own_candidates(monkeypatch):
+    """A predictor that is exactly symmetric (a candidate's score is its distance to the
+    cloud, plus its V_t bit) gives the same M gains from every turn, so the vote of all
+    turns must equal one prediction: any mix-up of turned and original indices shows."""
+    from types import SimpleNamespace
+
+    import sslnbv.learning.planner as learned
+
+    cycle = _s1_cycle()
+    centres = np.array([c.position_m for c in cycle.candidates])
+
+    def symmetric(net, points, visited, device):
+        dist = np.linalg.norm(centres[:, None] - points[None], axis=-1).min(axis=1)
+        return (dist + 10 * visited).astype(np.float32)
+
+    monkeypatch.setattr(learned, "predict_ig", symmetric)
+    planner = make_planner("sslnbv", checkpoint="s1-fold1", device=CPU, votes=7)
+    planner.reset(cycle, np.random.default_rng(0))
+    rng = np.random.default_rng(2)
+    cloud = rng.normal([*planner.symmetry.axis_xy_m, 0.6], 0.15, size=(40, 3))
+    visited = rng.random(cycle.n_candidates) < 0.3
+    planner.net.cfg = SimpleNamespace(n_points=len(cloud))  # every point in each sample
+    np.testing.assert_allclose(
+        planner.predict(SimpleNamespace(accumulated=cloud, visited=visited)),
+        symmetric(None, cloud, visited, CPU), rtol=1e-5)

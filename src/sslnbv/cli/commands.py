@@ -228,6 +228,8 @@ def evaluate(
     organ_weights: str | None = typer.Option(None, help="Weight captured points by organ "
                                              "in the IG label, e.g. fruit=5 (others 1; "
                                              "what ig-oracle maximises)."),
+    votes: int = typer.Option(1, help="pcnbv / sslnbv: average the prediction over this "
+                              "many turns of the world (full-cylinder view sets: S1, S2)."),
     backend: str = typer.Option("local", help=BACKEND_HELP),
     ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
 ) -> None:
@@ -236,7 +238,8 @@ def evaluate(
     from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
     from sslnbv.ray_support import check_backend
 
-    _validate(units, out, reps=(reps, 1), workers=(workers, 0), seed=(seed, 0))
+    _validate(units, out, reps=(reps, 1), workers=(workers, 0), seed=(seed, 0),
+              votes=(votes, 1))
     check_backend(backend)
     config = EvalConfig(
         checkpoint=checkpoint, folds=[int(f) for f in _csv(folds)] or None, reps=reps,
@@ -244,7 +247,7 @@ def evaluate(
         workers=workers or None, units=units, label=label,
         allow_seen_plants=allow_seen_plants, sensor=sensor, move_cost_per_m=move_cost,
         stop_gain_ratio=stop_gain_ratio, distance_budget_m=distance_budget,
-        organ_weights=_organ_weights(organ_weights), backend=backend,
+        organ_weights=_organ_weights(organ_weights), votes=votes, backend=backend,
         ray_address=ray_address)
     summary = run_evaluation(_scenario(scenario, views_file), planner, out, config,
                              [Path(d) for d in _csv(compare)])

@@ -89,6 +89,9 @@ class EvalConfig:
     organ_weights: dict[str, float] | None = None
     """Weight of a captured point in the IG label by its organ, e.g. ``{"fruit": 5}``
     (others 1): what ``ig-oracle`` maximises (and the ``label`` column measures)."""
+    votes: int = 1
+    """A learned planner's prediction averaged over this many turns of the world on a
+    full-cylinder view set (:class:`~sslnbv.learning.planner.LearnedPlanner`)."""
     backend: str = "local"
     """Where the cycles run: ``local`` (a process pool of ``workers``) or ``ray`` (a Ray
     task each, :mod:`sslnbv.evaluation.ray_backend`); the results are the same."""
@@ -182,8 +185,8 @@ def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
 
 
 def _planner_kwargs(config: EvalConfig, fold: int) -> dict[str, Any]:
-    kwargs: dict[str, Any] = ({"checkpoint": _fold_checkpoint(config, fold)}
-                              if config.checkpoint else {})
+    kwargs: dict[str, Any] = ({"checkpoint": _fold_checkpoint(config, fold),
+                               "votes": config.votes} if config.checkpoint else {})
     if config.device is not None:
         kwargs["device"] = config.device
     kwargs["move_cost_per_m"] = config.move_cost_per_m
@@ -205,7 +208,7 @@ def _job_key(scenario: Scenario, planner: str, config: EvalConfig,
             "move_cost_per_m": config.move_cost_per_m,
             "stop_gain_ratio": config.stop_gain_ratio,
             "distance_budget_m": config.distance_budget_m,
-            "organ_weights": config.organ_weights}
+            "organ_weights": config.organ_weights, "votes": config.votes}
 
 
 def _checksum(path: Path) -> str:
@@ -245,7 +248,7 @@ def finish_evaluation(job: EvalJob) -> dict:
              "move_cost_per_m": config.move_cost_per_m,
              "stop_gain_ratio": config.stop_gain_ratio,
              "distance_budget_m": config.distance_budget_m,
-             "organ_weights": config.organ_weights}
+             "organ_weights": config.organ_weights, "votes": config.votes}
     return write_results(job.out_dir, records, job.scenario.name, job.planner, extra)
 
 

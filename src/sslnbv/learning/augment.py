@@ -75,6 +75,12 @@ def candidate_symmetry(candidates: tuple[Pose, ...],
     return CandidateSymmetry(axis, angles, np.array(source))
 
 
+def turn_points(points: np.ndarray, sym: CandidateSymmetry, k: int) -> np.ndarray:
+    """(N, 3) points of the world turned by rotation ``k`` of ``sym``."""
+    axis = np.array([*sym.axis_xy_m, 0.0])
+    return (points - axis) @ _rotation_z(sym.angles_rad[k]).T + axis
+
+
 def rotate_batch(batch: ReplayBatch, sym: CandidateSymmetry,
                  rng: np.random.Generator) -> ReplayBatch:
     """Each sample of ``batch`` turned by a random rotation of ``sym`` (k = 0 included)."""

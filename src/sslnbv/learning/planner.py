@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from sslnbv.env import CycleState, ReconstructionCycle
+from sslnbv.learning.augment import CandidateSymmetry, candidate_symmetry, turn_points
 from sslnbv.learning.checkpoint import load_checkpoint, network_from_checkpoint
 from sslnbv.learning.network import pick_device, predict_ig, sample_points
 from sslnbv.planners.base import Planner
@@ -32,13 +33,23 @@ class LearnedPlanner(Planner):
         A checkpoint written by online (SSL-NBV) or offline (PC-NBV) training.
     device : torch.device, optional
         Default :func:`~sslnbv.learning.network.pick_device`.
+    votes : int
+        Ours, not the paper's: the predicted IG is the mean over this many turns of the
+        world about the axis of a full-cylinder candidate set (evenly spaced among its
+        symmetries, :func:`~sslnbv.learning.augment.candidate_symmetry`), each on its own
+        sample of P^a. A turn maps candidates onto candidates, so every vote predicts the
+        same M gains; 1 (default) is the paper's single prediction.
     """
 
     def __init__(self, checkpoint: str | Path | None = None,
-                 device: torch.device | None = None) -> None:
+                 device: torch.device | None = None, votes: int = 1) -> None:
         if checkpoint is None:
             raise ValueError("a learned planner needs a checkpoint: pass checkpoint=PATH "
                              "(train one with the SSL-NBV or PC-NBV trainer)")
+        if votes < 1:
+            raise ValueError(f"votes must be at least 1, got {votes}")
+        self.votes = votes
+        self.symmetry: CandidateSymmetry | None = None
         self.device = device or pick_device()
         ckpt = load_checkpoint(checkpoint, map_location=self.device)
         self.method = str(ckpt["method"])
@@ -54,15 +65,37 @@ class LearnedPlanner(Planner):
             raise ValueError(f"the checkpoint predicts {self.net.n_candidates} views, this "
                              f"cycle has {cycle.n_candidates}; use a checkpoint trained on "
                              f"this view set")
+        if self.votes > 1:
+            self.symmetry = candidate_symmetry(cycle.candidates)
+            if self.symmetry is None:
+                raise ValueError(f"votes={self.votes} needs candidates on a full cylinder "
+                                 f"(S1, S2); this view set has no rotational symmetry: "
+                                 f"use votes=1")
         super().reset(cycle, rng)
 
     def predict(self, state: CycleState) -> np.ndarray:
         """(M,) predicted IG for every candidate from (P^a_t, V_t)."""
-        points = sample_points(state.accumulated, self.net.cfg.n_points, self.rng)
         start = time.perf_counter()
-        ig = predict_ig(self.net, points, state.visited, self.device)
+        if self.symmetry is None:
+            points = sample_points(state.accumulated, self.net.cfg.n_points, self.rng)
+            ig = predict_ig(self.net, points, state.visited, self.device)
+        else:
+            ig = self._voted(state, self.symmetry)
         self.predict_times_s.append(time.perf_counter() - start)
         return ig
+
+    def _voted(self, state: CycleState, sym: CandidateSymmetry) -> np.ndarray:
+        """The mean prediction over :attr:`votes` turns; turn k's candidate j is the
+        original candidate ``sym.source[k, j]``."""
+        n = len(sym.angles_rad)
+        ig = np.zeros(len(state.visited), dtype=np.float64)
+        for k in np.round(np.arange(self.votes) * n / self.votes).astype(int) % n:
+            points = turn_points(sample_points(state.accumulated, self.net.cfg.n_points,
+                                               self.rng), sym, k)
+            src = sym.source[k]
+            ig[src] += predict_ig(self.net, points.astype(np.float32), state.visited[src],
+                                  self.device)
+        return (ig / self.votes).astype(np.float32)
 
     def select(self, state: CycleState) -> int:
         return self.choose(state, self.predict(state))
