@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
 
 from sslnbv.learning.config import ssl_config
 from sslnbv.learning.network import (
+    DenseEdgeConv,
     build_network,
     count_parameters,
     gather_neighbours,
@@ -65,6 +68,122 @@ def test_fast_dense_edgeconv_equals_the_literal_one(preset):
     x = torch.randn(2, cfg.n_points, cfg.prep_channels, generator=torch.Generator().manual_seed(1))
     for block in net.features.blocks:
         torch.testing.assert_close(block(x), block.forward_reference(x), rtol=1e-4, atol=1e-4)
+
+
+def _block(c: int, growth: int, layers: int, k: int, bn: bool, seed: int) -> DenseEdgeConv:
+    """A dense EdgeConv block with BatchNorm affines and running statistics away from
+    their initial 1 and 0, so that every term of the BatchNorm forward and backward counts."""
+    block = DenseEdgeConv(c, growth, layers, k, bn)
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for name, buf in [*block.named_parameters(), *block.named_buffers()]:
+            if name.endswith(("bn.weight", "running_var")):
+                buf.uniform_(0.5, 1.5, generator=gen)
+            elif name.endswith(("bn.bias", "running_mean")):
+                buf.uniform_(-0.5, 0.5, generator=gen)
+    return block
+
+
+def _grads_and_state(block: DenseEdgeConv) -> dict[str, torch.Tensor]:
+    return {**{f"{n}.grad": p.grad for n, p in block.named_parameters()},
+            **dict(block.named_buffers())}
+
+
+@pytest.mark.parametrize(("c", "growth", "layers", "k", "bn", "training"), [
+    (5, 4, 3, 3, True, True),
+    (6, 3, 2, 4, True, False),
+    (4, 5, 1, 5, False, True),  # one layer: linear, no BatchNorm
+    (7, 4, 4, 6, False, True),
+    (8, 6, 3, 7, True, True),
+    (8, 6, 3, 7, True, False),
+])
+def test_fused_dense_edgeconv_equals_the_eager_one(c, growth, layers, k, bn, training):
+    """Forward, every gradient and the BatchNorm running statistics of the fused CPU
+    kernels against PyTorch autograd through the eager path (and the literal one)."""
+    fused = _block(c, growth, layers, k, bn, seed=c).train(training)
+    eager, literal = copy.deepcopy(fused), copy.deepcopy(fused)
+    gen = torch.Generator().manual_seed(k)
+    x = torch.randn(3, 24, c, generator=gen)
+    x_fused, x_eager = x.clone().requires_grad_(), x.clone().requires_grad_()
+    out = fused.forward_fused(x_fused)
+    expected = eager.forward_eager(x_eager)
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(out, literal.forward_reference(x), rtol=1e-5, atol=1e-5)
+    grad = torch.randn(out.shape, generator=gen)
+    out.backward(grad)
+    expected.backward(grad)
+    torch.testing.assert_close(x_fused.grad, x_eager.grad, rtol=1e-5, atol=1e-5)
+    got, want = _grads_and_state(fused), _grads_and_state(eager)
+    assert got.keys() == want.keys()
+    # fp32 rounding of sums over the block's edges: absolute, in units of its largest
+    # gradient (a linear bias ahead of training BatchNorm has gradient 0 up to that noise)
+    scale = max(float(p.grad.abs().max()) for p in eager.parameters())
+    for name in want:
+        torch.testing.assert_close(got[name], want[name], rtol=1e-5, atol=2e-6 * scale,
+                                   msg=lambda m, name=name: f"{name}: {m}")
+
+
+def test_fused_batchnorm_momentum_none_is_the_cumulative_average():
+    """``recompute_batchnorm`` sets momentum None after resetting the statistics: every
+    batch then counts the same, as in ``nn.BatchNorm1d``."""
+    fused = _block(6, 4, 3, 5, True, seed=1).train()
+    for bn in (conv.bn for conv in fused.convs if conv.bn is not None):
+        bn.reset_running_stats()
+        bn.momentum = None
+    eager = copy.deepcopy(fused)
+    gen = torch.Generator().manual_seed(2)
+    with torch.no_grad():
+        for _ in range(3):
+            x = torch.randn(2, 20, 6, generator=gen) * 2 + 1
+            fused.forward_fused(x)
+            eager.forward_eager(x)
+    assert int(fused.convs[0].bn.num_batches_tracked) == 3
+    for (name, got), want in zip(fused.named_buffers(), eager.buffers(), strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6, msg=name)
+
+
+def test_fused_dense_edgeconv_under_bf16_autocast_matches_the_eager_dtype():
+    """The fused block computes in fp32 and returns the input's dtype, as the eager one
+    does under autocast; the two differ by bf16 rounding only. For the gradient that
+    includes the max's choice among close neighbours (and bf16 ties, which torch.amax
+    splits), so it is compared as a whole: 1-6 % apart on these seeds."""
+    block = _block(8, 4, 3, 4, True, seed=3).train()
+    x = torch.randn(2, 32, 8, generator=torch.Generator().manual_seed(3)).bfloat16()
+    outs, grads = [], []
+    for forward in (block.forward_fused, block.forward_eager):
+        xb = x.clone().requires_grad_()
+        with torch.autocast("cpu", torch.bfloat16):
+            out = forward(xb)
+        out.float().square().sum().backward()
+        outs.append(out)
+        grads.append(xb.grad)
+    assert outs[0].dtype == outs[1].dtype == grads[0].dtype == torch.bfloat16
+    torch.testing.assert_close(outs[0].float(), outs[1].float(), rtol=0.05, atol=0.05)
+    assert float((grads[0] - grads[1]).float().norm() / grads[1].float().norm()) < 0.15
+
+
+def test_fused_training_step_equals_the_eager_one(monkeypatch):
+    """A whole PCNBVNet (fp32, training mode): loss and every gradient."""
+    net, cfg = _net("tiny", m=7, seed=5)
+    net.train()
+    eager = copy.deepcopy(net)
+    gen = torch.Generator().manual_seed(6)
+    points = torch.randn(4, cfg.n_points, 3, generator=gen) * 0.2
+    view_state = (torch.rand(4, 7, generator=gen) < 0.3).float()
+    target = torch.rand(4, 7, generator=gen)
+
+    def loss_of(model):
+        loss = (model(points, view_state) - target).square().mean()
+        loss.backward()
+        return loss.detach()
+
+    loss = loss_of(net)
+    monkeypatch.setattr(DenseEdgeConv, "forward", DenseEdgeConv.forward_eager)
+    torch.testing.assert_close(loss, loss_of(eager), rtol=1e-5, atol=1e-6)
+    scale = max(float(p.grad.abs().max()) for p in eager.parameters())  # as in the block test
+    for (name, p), q in zip(net.named_parameters(), eager.parameters(), strict=True):
+        torch.testing.assert_close(p.grad, q.grad, rtol=1e-4, atol=1e-5 * scale,
+                                   msg=lambda m, name=name: f"{name}: {m}")
 
 
 def test_knn_excludes_the_point_itself():

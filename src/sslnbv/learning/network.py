@@ -38,6 +38,7 @@ from torch import nn
 
 from sslnbv.geometry.cloud import sample_points as sample_points  # the trainers' import
 from sslnbv.learning.config import NetworkConfig
+from sslnbv.learning.edgeconv_kernels import dense_edgeconv
 
 M = TypeVar("M", bound=nn.Module)
 
@@ -177,9 +178,13 @@ class DenseEdgeConv(nn.Module):
         self.out_channels = c_in + layers * growth
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x : (B, N, C) -> (B, N, C + layers * growth).
+        """x : (B, N, C) -> (B, N, C + layers * growth): :meth:`forward_fused` for fp32
+        parameters on the CPU (its kernels' only case), :meth:`forward_eager` elsewhere."""
+        fused = x.device.type == "cpu" and self.convs[0].linear.weight.dtype == torch.float32
+        return self.forward_fused(x) if fused else self.forward_eager(x)
 
-        Same function as :meth:`forward_reference`, computed without materialising the
+    def forward_eager(self, x: torch.Tensor) -> torch.Tensor:
+        """Same function as :meth:`forward_reference`, computed without materialising the
         (B, N, k, .) concatenations: a linear map of [x_i, x_j - x_i] is split into a
         per-point term and a gathered per-neighbour term, and the x_i columns of later
         layers are applied once per point and broadcast over the k neighbours.
@@ -198,6 +203,32 @@ class DenseEdgeConv(nn.Module):
             zs.insert(0, conv.post(F.linear(torch.cat(zs, dim=-1), w[:, :n_new])
                                    + centre_term))
         return torch.cat([*(z.amax(dim=2) for z in zs), x], dim=-1)
+
+    def forward_fused(self, x: torch.Tensor) -> torch.Tensor:
+        """Same function as :meth:`forward_eager` on the CPU, the edge work done by the
+        fused kernels of :mod:`~sslnbv.learning.edgeconv_kernels` (forward and backward),
+        the per-point terms of every layer by one matrix product here.
+
+        In fp32 under bf16 autocast too (the block is memory-bound, bf16 gains nothing
+        there); the output has the dtype of ``x``, as the eager path's under autocast.
+        """
+        c, g = self.c_in, self.growth
+        idx = knn_indices(x, self.k)
+        convs = cast(list[_LinearBlock], list(self.convs))
+        w0 = convs[0].linear.weight
+        with torch.autocast("cpu", enabled=False):
+            # per-point rows [a, p, c_1, ..., c_{L-1}]: layer 0's edge (i, j) is a_j + p_i
+            # with a = x Wj^T, p = x (Wi - Wj)^T + b_0; layer l's x_i term is c_l
+            w = torch.cat([w0[:, c:], w0[:, :c] - w0[:, c:],
+                           *(conv.linear.weight[:, i * g:] for i, conv in enumerate(convs[1:], 1))])
+            b = torch.cat([torch.zeros_like(convs[0].linear.bias),
+                           *(conv.linear.bias for conv in convs)])
+            centre = torch.matmul(w, x.float().transpose(1, 2)) + b.unsqueeze(-1)  # (B, ., N)
+            edge_w = torch.cat([w0.new_empty(0), *(conv.linear.weight[:, :i * g].flatten()
+                                                   for i, conv in enumerate(convs[1:], 1))])
+            bns = [conv.bn for conv in convs if conv.bn is not None]
+            maxes = dense_edgeconv(centre, idx, edge_w, bns, g)  # (B, L g, N)
+        return torch.cat([maxes.transpose(1, 2).to(x.dtype), x], dim=-1)
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
         """The literal PU-GAN computation on explicit edge features; for tests."""

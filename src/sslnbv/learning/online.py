@@ -220,7 +220,7 @@ def optimisation_step(net: PCNBVNet, optimizer: torch.optim.Optimizer,
         loss = weak_loss(pred, batch.target, batch.mask if weak else torch.ones_like(pred))
         if not torch.isfinite(loss):  # an update now would spread NaN into every weight
             raise FloatingPointError(
-                f"training diverged: the loss is {float(loss)}; the last checkpoint holds "
+                f"training diverged: the loss is {float(loss.detach())}; the last checkpoint holds "
                 "the network before it: resume from it with a lower learning rate "
                 "(--set lr=...)")
         optimizer.zero_grad(set_to_none=True)
