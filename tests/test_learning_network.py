@@ -15,6 +15,7 @@ from sslnbv.learning.network import (
     count_parameters,
     gather_neighbours,
     knn_indices,
+    max_over_points,
     pick_device,
     predict_ig,
     sample_points,
@@ -203,6 +204,44 @@ def test_knn_matches_a_brute_force_choice():
     assert torch.equal(idx.sort(dim=-1).values, expected.sort(dim=-1).values)
 
 
+def _torch_knn_sets(x: torch.Tensor, k: int) -> torch.Tensor:
+    """The CUDA branch's choice (cdist, topk), run on the CPU, as sorted index sets."""
+    dist = torch.cdist(x.float(), x.float())
+    dist.diagonal(dim1=-2, dim2=-1).fill_(torch.inf)
+    return dist.topk(k, dim=-1, largest=False).indices.sort(dim=-1).values
+
+
+@pytest.mark.parametrize(("n", "c", "k"), [(256, 16, 8), (100, 24, 16), (37, 3, 5)])
+def test_knn_matches_the_torch_choice(n, c, k):
+    x = torch.randn(3, n, c, generator=torch.Generator().manual_seed(n))
+    idx = knn_indices(x, k).sort(dim=-1).values
+    assert torch.equal(idx, _torch_knn_sets(x, k))
+
+
+def test_knn_of_bf16_features_under_autocast_matches_the_torch_choice():
+    x = torch.randn(2, 128, 16, generator=torch.Generator().manual_seed(5))
+    with torch.autocast("cpu", torch.bfloat16):
+        h = torch.nn.functional.linear(x, torch.eye(16))  # bf16, as a prep conv's output
+        assert h.dtype == torch.bfloat16
+        idx = knn_indices(h, 8)
+    ref = _torch_knn_sets(h, 8)  # bf16 values tie more often: compare where no tie
+    d = ((h.float()[:, :, None] - h.float()[:, None]) ** 2).sum(-1) + torch.eye(128) * 1e9
+    kth, next_ = d.sort(dim=-1).values[..., 7], d.sort(dim=-1).values[..., 8]
+    untied = kth < next_
+    assert untied.float().mean() > 0.9
+    assert torch.equal(idx.sort(dim=-1).values[untied], ref[untied])
+
+
+def test_knn_with_few_finite_features_keeps_the_finite_neighbours():
+    x = torch.full((1, 16, 2), torch.nan)
+    x[0, [3, 9, 14]] = torch.tensor([[0.0, 0.0], [1.0, 0.0], [5.0, 0.0]])
+    idx = knn_indices(x, 4)[0]
+    assert idx.min() >= 0 and idx.max() < 16
+    # the two finite others, then the documented fill: columns 0, 1
+    assert sorted(idx[3].tolist()) == [0, 1, 9, 14]
+    assert sorted(idx[9].tolist()) == [0, 1, 3, 14]
+
+
 def test_knn_of_nan_features_stays_in_range():
     x = torch.randn(2, 16, 3, generator=torch.Generator().manual_seed(4))
     x[0, 5] = torch.nan  # one point of a diverged network's features, then all of them
@@ -210,6 +249,27 @@ def test_knn_of_nan_features_stays_in_range():
     idx = knn_indices(x, 4)
     assert idx.min() >= 0 and idx.max() < 16
     gather_neighbours(x, idx)  # garbage indices would fail here or read other clouds
+
+
+def test_max_over_points_has_amax_value_and_a_subgradient_of_it():
+    x = torch.randn(3, 50, 7, generator=torch.Generator().manual_seed(8))
+    x[1, [4, 9], 2] = x[1].max() + 1  # a tie
+    grad = torch.randn(3, 7, generator=torch.Generator().manual_seed(9))
+    grads = []
+    for pool in (max_over_points, lambda t: t.amax(dim=1)):
+        leaf = x.clone().requires_grad_()
+        value = pool(leaf)
+        value.backward(grad)
+        torch.testing.assert_close(value, x.amax(dim=1), rtol=0, atol=0)
+        grads.append(leaf.grad)
+    mine, amax_grad = grads
+    tied = torch.zeros_like(x, dtype=torch.bool)
+    tied[1, :, 2] = True
+    torch.testing.assert_close(mine[~tied], amax_grad[~tied], rtol=0, atol=0)
+    col = mine[1, :, 2]  # all of the tie's gradient on one of the two maxima
+    assert torch.isclose(col.sum(), grad[1, 2]) and col.count_nonzero() == 1
+    assert col[4] != 0 or col[9] != 0
+    assert max_over_points(x, keepdim=True).shape == (3, 1, 7)
 
 
 def test_attention_on_shared_columns_equals_attention_on_tiled_input():
@@ -269,6 +329,18 @@ def test_predict_ig_keeps_mode_and_device():
     out = predict_ig(net, np.zeros((cfg.n_points, 3)), np.zeros(5, bool), CPU)
     assert out.shape == (5,) and net.training
     assert pick_device().type in ("cpu", "cuda")
+
+
+def test_batched_prediction_equals_the_single_ones():
+    net, cfg = _net("tiny", m=5)
+    rng = np.random.default_rng(6)
+    points = rng.normal(size=(3, cfg.n_points, 3)).astype(np.float32)
+    visited = rng.random((3, 5)) < 0.4
+    batch = predict_ig(net, points, visited, CPU)
+    assert batch.shape == (3, 5) and batch.dtype == np.float32
+    single = np.stack([predict_ig(net, p, v, CPU) for p, v in zip(points, visited, strict=True)])
+    np.testing.assert_allclose(batch, single, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(single[0], single[1])  # the states differ, so must their rows
 
 
 def test_bf16_prediction_ranks_the_views_as_fp32_does():

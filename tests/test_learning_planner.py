@@ -146,8 +146,8 @@ def test_votes_map_each_turn_back_to_its_own_candidates(monkeypatch):
     cycle = _s1_cycle()
     centres = np.array([c.position_m for c in cycle.candidates])
 
-    def symmetric(net, points, visited, device):
-        dist = np.linalg.norm(centres[:, None] - points[None], axis=-1).min(axis=1)
+    def symmetric(net, points, visited, device):  # a batch, as predict_ig's: (B, M)
+        dist = np.linalg.norm(centres[:, None] - points[:, None], axis=-1).min(axis=-1)
         return (dist + 10 * visited).astype(np.float32)
 
     monkeypatch.setattr(learned, "predict_ig", symmetric)
@@ -159,4 +159,4 @@ def test_votes_map_each_turn_back_to_its_own_candidates(monkeypatch):
     planner.net.cfg = SimpleNamespace(n_points=len(cloud))  # every point in each sample
     np.testing.assert_allclose(
         planner.predict(SimpleNamespace(accumulated=cloud, visited=visited)),
-        symmetric(None, cloud, visited, CPU), rtol=1e-5)
+        symmetric(None, cloud[None], visited[None], CPU)[0], rtol=1e-5)

@@ -49,8 +49,8 @@ class NetworkConfig:
     """Arithmetic of training and prediction alike: ``fp32`` (the paper's), ``bf16``
     (autocast: matrix products in bfloat16, weights, BatchNorm statistics and the loss in
     fp32; on the CPU the dense EdgeConv blocks run in fp32 fused kernels, being
-    memory-bound, :mod:`sslnbv.learning.edgeconv_kernels`) or ``auto`` (bf16 where the CPU has AMX or AVX512-BF16, or on a CUDA GPU with
-    bf16 support; else fp32)."""
+    memory-bound, :mod:`sslnbv.learning.edgeconv_kernels`) or ``auto`` (bf16 where the
+    CPU has AMX or AVX512-BF16, or on a CUDA GPU with bf16 support; else fp32)."""
 
 
 @dataclass(frozen=True)

@@ -108,48 +108,100 @@ class _LinearBlock(nn.Module):
 
 
 def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
-    """Indices of the k nearest neighbours of every point, the point itself excluded.
+    """Indices of the k nearest neighbours of every point, the point itself excluded
+    (an exact duplicate of it may be one).
 
     x : (B, N, C) -> (B, N, k) long, in no particular order (every use takes the max over
     the neighbours). No gradient flows through the choice, so no graph is kept for it.
-    On the CPU the choice is :func:`smallest_k`, one pass over each row: for a batch of
-    32 distance matrices of 256 x 256 at one thread NumPy's ``argpartition`` took 10 ms,
-    ``topk`` 21 ms.
+    On the CPU :func:`nearest_k`, distances and choice fused per point (at one thread
+    0.8x the time of ``cdist`` and a selection pass with 32 clouds of 256 points, k = 8,
+    0.66x with 512, k = 16); on CUDA ``cdist`` and ``topk``. Distances in fp32 whatever
+    the dtype of ``x``.
     """
     with torch.no_grad():
+        if x.device.type == "cpu":
+            b, n, _ = x.shape
+            idx = nearest_k(x.float().transpose(1, 2).contiguous().numpy(), k)
+            return torch.from_numpy(idx).reshape(b, n, k)
         dist = torch.cdist(x.float(), x.float())
         dist.diagonal(dim1=-2, dim2=-1).fill_(torch.inf)  # not its own neighbour
-        if dist.device.type == "cpu":
-            b, n, _ = dist.shape
-            idx = smallest_k(dist.numpy().reshape(b * n, n), k)
-            return torch.from_numpy(idx).reshape(b, n, k)
         return dist.topk(k, dim=-1, largest=False, sorted=False).indices
 
 
 @numba.njit(cache=True)
-def smallest_k(rows: np.ndarray, k: int) -> np.ndarray:
-    """Column indices of the k smallest values of every row, (R, n) -> (R, k) int64.
+def nearest_k(xt: np.ndarray, k: int) -> np.ndarray:
+    """The k nearest other points of every point of every cloud, (B, C, N) -> (B, N, k)
+    int64 column indices, in no particular order.
 
-    An insertion into a sorted list of k: most values lose the one comparison with the
-    current k-th smallest, so a row costs about n comparisons. A row with fewer than k
-    values below infinity (NaN features of a diverged network) keeps columns 0, 1, ...
-    in the slots left, so every index stays a valid column.
+    Per point: its squared distances to all N (:func:`_squared_distances`), the few
+    columns that can be among the k smallest (:func:`_candidates`, branch-free), then
+    the k smallest of those by insertion (:func:`_insert_smallest`). A point with fewer
+    than k finite distances (NaN features of a diverged network) keeps columns 0, 1, ...
+    in the slots left, so every index stays valid.
     """
-    out = np.empty((rows.shape[0], k), dtype=np.int64)
-    best = np.empty(k, dtype=rows.dtype)
-    for r in range(rows.shape[0]):
-        row, idx = rows[r], out[r]
-        for j in range(k):
-            best[j], idx[j] = np.inf, j
-        for c in range(rows.shape[1]):
-            v = row[c]
-            if v < best[k - 1]:
-                j = k - 1
-                while j > 0 and best[j - 1] > v:
-                    best[j], idx[j] = best[j - 1], idx[j - 1]
-                    j -= 1
-                best[j], idx[j] = v, c
+    n_clouds, _, n = xt.shape
+    out = np.empty((n_clouds, n, k), dtype=np.int64)
+    dist, lane, best = np.empty(n, xt.dtype), np.empty(k, xt.dtype), np.empty(k, xt.dtype)
+    cand = np.empty(n, np.int64)
+    for b in range(n_clouds):
+        for i in range(n):
+            _squared_distances(xt[b], i, dist)
+            dist[i] = np.inf  # not its own neighbour (an exact duplicate may be)
+            n_cand = _candidates(dist, lane, cand)
+            _insert_smallest(dist, cand[:n_cand], best, out[b, i])
     return out
+
+
+@numba.njit(cache=True)
+def _squared_distances(xt, i, dist):
+    """dist[j] = |x_j - x_i|^2, xt (C, N): a channel at a time along contiguous rows,
+    so the loop over j vectorises."""
+    dist[:] = 0
+    for c in range(xt.shape[0]):
+        row, xi = xt[c], xt[c, i]
+        for j in range(xt.shape[1]):
+            d = row[j] - xi
+            dist[j] += d * d
+
+
+@numba.njit(cache=True)
+def _candidates(dist, lane, cand):
+    """Columns of ``dist`` that can be among its k = len(lane) smallest, in increasing
+    order, into ``cand``; returns their count (about 3 k of 256 or 512 points).
+
+    The bound is the largest of k lane minima (lane q: columns q, q + k, ...): k distinct
+    values lie at or below it, so the k smallest do too. A NaN never is a candidate; a
+    row with fewer than k finite values has an infinite bound and keeps all of them.
+    """
+    k = lane.shape[0]
+    lane[:] = np.inf
+    for r in range(dist.shape[0] // k):
+        seg = dist[r * k:(r + 1) * k]
+        for q in range(k):
+            lane[q] = seg[q] if seg[q] < lane[q] else lane[q]
+    bound = lane.max()
+    n_cand = 0
+    for j in range(dist.shape[0]):  # branch-free: few columns pass, at random places
+        cand[n_cand] = j
+        n_cand += dist[j] <= bound
+    return n_cand
+
+
+@numba.njit(cache=True)
+def _insert_smallest(dist, cand, best, idx):
+    """The k = len(idx) smallest of ``dist[cand]`` into ``idx`` (slots without a finite
+    value keep 0, 1, ...) by insertion into the sorted list ``best``."""
+    k = idx.shape[0]
+    for j in range(k):
+        best[j], idx[j] = np.inf, j
+    for c in cand:
+        v = dist[c]
+        if v < best[k - 1]:
+            m = k - 1
+            while m > 0 and best[m - 1] > v:
+                best[m], idx[m] = best[m - 1], idx[m - 1]
+                m -= 1
+            best[m], idx[m] = v, c
 
 
 def gather_neighbours(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -308,6 +360,20 @@ def _mlp(widths: list[int], bn: bool, last_linear: bool) -> nn.Sequential:
     ))
 
 
+def max_over_points(x: torch.Tensor, keepdim: bool = False) -> torch.Tensor:
+    """x : (B, N, C) -> (B, C) (or (B, 1, C)), the max over the N points.
+
+    With a graph ``torch.max``: its backward scatters the gradient to the saved argmax,
+    where ``amax``'s compares all of x with the max and counts the ties (forward plus
+    backward 0.3-0.45x of amax's at the `fast` and paper shapes). A tie's gradient goes
+    to one of them, not split among them: another valid subgradient. Without a graph
+    ``amax``, whose forward is 2-15x faster than ``max`` with its indices.
+    """
+    if torch.is_grad_enabled() and x.requires_grad:
+        return x.max(dim=1, keepdim=keepdim).values
+    return x.amax(dim=1, keepdim=keepdim)
+
+
 class PCNBVNet(nn.Module):
     """Predicts the IG of all M candidate views from (P^a_t, V_t), section 2.1.2.
 
@@ -338,10 +404,10 @@ class PCNBVNet(nn.Module):
         bf16 = resolve_precision(self.cfg.precision, points.device) == "bf16"
         with torch.autocast(points.device.type, torch.bfloat16, enabled=bf16):
             f0 = self.features(points)
-            g0 = f0.amax(dim=1, keepdim=True)
+            g0 = max_over_points(f0, keepdim=True)
             f2 = self.attention(f0, torch.cat([g0, view_state.unsqueeze(1).to(g0.dtype)],
                                               dim=-1))
-            g1 = self.mlp1(f2).amax(dim=1)
+            g1 = max_over_points(self.mlp1(f2))
             hidden = self.mlp2[:-1](g1)
         # The output layer in fp32: bf16 keeps 8 bits of mantissa, so bf16 outputs near
         # 0.8 come in steps of 1/256 and close views would tie; this layer is tiny.
@@ -375,15 +441,18 @@ def count_parameters(net: nn.Module) -> int:
 @torch.inference_mode()
 def predict_ig(net: PCNBVNet, points: np.ndarray, visited: np.ndarray,
                device: torch.device) -> np.ndarray:
-    """Predicted IG of every candidate for one state, in eval mode.
-
-    points : (N, 3) float (already sampled), visited : (M,) bool -> (M,) float32.
+    """Predicted IG of every candidate, in eval mode: for one state, points (N, 3) float
+    (already sampled) and visited (M,) bool -> (M,) float32; for B states, (B, N, 3) and
+    (B, M) -> (B, M), in one forward pass.
     """
+    single = np.ndim(points) == 2
+    p = torch.as_tensor(points, dtype=torch.float32, device=device)
+    v = torch.as_tensor(visited, dtype=torch.float32, device=device)
+    if single:
+        p, v = p.unsqueeze(0), v.unsqueeze(0)
     was_training = net.training
     net.eval()
-    p = torch.as_tensor(points, dtype=torch.float32, device=device).unsqueeze(0)
-    v = torch.as_tensor(visited, dtype=torch.float32, device=device).unsqueeze(0)
     with flushed_denormals():
-        out = net(p, v)[0].float().cpu().numpy()
+        out = net(p, v).float().cpu().numpy()
     net.train(was_training)
-    return out
+    return out[0] if single else out

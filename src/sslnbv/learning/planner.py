@@ -88,13 +88,13 @@ class LearnedPlanner(Planner):
         """The mean prediction over :attr:`votes` turns; turn k's candidate j is the
         original candidate ``sym.source[k, j]``."""
         n = len(sym.angles_rad)
+        turns = np.round(np.arange(self.votes) * n / self.votes).astype(int) % n
+        points = np.stack([turn_points(sample_points(state.accumulated, self.net.cfg.n_points,
+                                                     self.rng), sym, k) for k in turns])
+        src = sym.source[turns]  # (votes, M)
         ig = np.zeros(len(state.visited), dtype=np.float64)
-        for k in np.round(np.arange(self.votes) * n / self.votes).astype(int) % n:
-            points = turn_points(sample_points(state.accumulated, self.net.cfg.n_points,
-                                               self.rng), sym, k)
-            src = sym.source[k]
-            ig[src] += predict_ig(self.net, points.astype(np.float32), state.visited[src],
-                                  self.device)
+        np.add.at(ig, src, predict_ig(self.net, points.astype(np.float32), state.visited[src],
+                                      self.device))  # one forward pass for all votes
         return (ig / self.votes).astype(np.float32)
 
     def select(self, state: CycleState) -> int:
