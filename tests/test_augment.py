@@ -25,6 +25,37 @@ def test_s1_has_eleven_rotations_and_rw_none():
     assert candidate_symmetry(get_scenario("rw").candidates()) is None
 
 
+def test_s1_is_its_own_mirror_image_and_a_chiral_set_is_not():
+    """S1's mirror fixes the plane's own views (a1, the first angle) and swaps angle
+    a1 + k with a1 - k; applied twice it is the identity, on views and points alike.
+    Cameras all yawed the same way keep the turns but lose the mirror."""
+    from scipy.spatial.transform import Rotation
+
+    from sslnbv.geometry.pose import Pose
+    from sslnbv.learning.augment import turn_points
+
+    cands = get_scenario("s1").candidates()
+    sym = candidate_symmetry(cands)
+    assert sym.mirror_source is not None
+    assert sym.mirror_source[:3].tolist() == [0, 1, 2]  # a1h1..a1h3 lie in the plane
+    assert sym.mirror_source[3:6].tolist() == [30, 31, 32]  # a2 <-> a11
+    assert sym.mirror_source[sym.mirror_source].tolist() == list(range(33))
+    points = np.random.default_rng(0).normal(size=(20, 3))
+    twice = turn_points(turn_points(points, sym, 0, mirrored=True), sym, 0, mirrored=True)
+    np.testing.assert_allclose(twice, points, atol=1e-12)
+    # mirror then turn: candidate j of that world is transform_source's candidate
+    pos = np.array([c.position_m for c in cands])
+    moved = turn_points(pos, sym, 3, mirrored=True)
+    np.testing.assert_allclose(moved[sym.transform_source(3, mirrored=True)], pos, atol=1e-6)
+    yaw = Rotation.from_euler("z", 10, degrees=True)
+    chiral = tuple(Pose(c.position_m, (yaw * Rotation.from_quat(c.quaternion_xyzw)).as_quat())
+                   for c in cands)
+    sym = candidate_symmetry(chiral)
+    assert sym is not None and sym.mirror is None and sym.mirror_source is None
+    with pytest.raises(ValueError, match="not its own mirror image"):
+        sym.transform_source(1, mirrored=True)
+
+
 def test_a_turned_sample_is_what_the_turned_world_gives(toy, toy_gt, small_s1):
     """Plant turned by one angle step about the axis: the view that now faces what view
     0 faced sees the same new points (turned), so the label carries over exactly."""

@@ -17,7 +17,7 @@ from sslnbv.learning.checkpoint import (
     save_checkpoint,
 )
 from sslnbv.learning.config import ssl_config
-from sslnbv.learning.network import build_network
+from sslnbv.learning.network import bf16_is_fast, build_network, resolve_precision
 
 
 def _payload():
@@ -54,6 +54,18 @@ def test_round_trip(tmp_path):
     buf = ReplayBuffer(4, net.cfg.n_points, 5)
     buf.load_state_dict(ckpt["buffer"])
     assert len(buf) == 1
+
+
+def test_a_bf16_network_runs_in_bf16_only_where_the_hardware_has_it():
+    """Trained in bf16, a network predicts in bf16 on a CPU with AMX / AVX512-BF16 and in
+    fp32 on one without, where bf16 is emulated at a tenth of the speed."""
+    _, _, payload = _payload()
+    payload["network_config"]["precision"] = "bf16"
+    cpu = torch.device("cpu")
+    net = network_from_checkpoint(payload, cpu)
+    assert resolve_precision(net.cfg.precision, cpu) == ("bf16" if bf16_is_fast(cpu) else "fp32")
+    payload["network_config"]["precision"] = "fp32"
+    assert network_from_checkpoint(payload, cpu).cfg.precision == "fp32"
 
 
 def test_write_is_atomic(tmp_path, monkeypatch):

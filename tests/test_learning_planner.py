@@ -151,12 +151,31 @@ def test_votes_map_each_turn_back_to_its_own_candidates(monkeypatch):
         return (dist + 10 * visited).astype(np.float32)
 
     monkeypatch.setattr(learned, "predict_ig", symmetric)
-    planner = make_planner("sslnbv", checkpoint="s1-fold1", device=CPU, votes=7)
-    planner.reset(cycle, np.random.default_rng(0))
     rng = np.random.default_rng(2)
-    cloud = rng.normal([*planner.symmetry.axis_xy_m, 0.6], 0.15, size=(40, 3))
-    visited = rng.random(cycle.n_candidates) < 0.3
-    planner.net.cfg = SimpleNamespace(n_points=len(cloud))  # every point in each sample
-    np.testing.assert_allclose(
-        planner.predict(SimpleNamespace(accumulated=cloud, visited=visited)),
-        symmetric(None, cloud[None], visited[None], CPU)[0], rtol=1e-5)
+    for mirror in (False, True):  # the stand-in is mirror-symmetric too
+        planner = make_planner("sslnbv", checkpoint="s1-fold1", device=CPU, votes=7,
+                               mirror=mirror)
+        planner.reset(cycle, np.random.default_rng(0))
+        cloud = rng.normal([*planner.symmetry.axis_xy_m, 0.6], 0.15, size=(40, 3))
+        visited = rng.random(cycle.n_candidates) < 0.3
+        planner.net.cfg = SimpleNamespace(n_points=len(cloud))  # every point in each sample
+        np.testing.assert_allclose(
+            planner.predict(SimpleNamespace(accumulated=cloud, visited=visited)),
+            symmetric(None, cloud[None], visited[None], CPU)[0], rtol=1e-5)
+
+
+def test_mirror_votes_need_a_mirror_symmetric_view_set():
+    """S1's cameras all yawed by 10 degrees keep the turns but not the mirror."""
+    from types import SimpleNamespace
+
+    from scipy.spatial.transform import Rotation
+
+    from sslnbv.geometry.pose import Pose
+
+    yaw = Rotation.from_euler("z", 10, degrees=True)
+    chiral = tuple(Pose(c.position_m, (yaw * Rotation.from_quat(c.quaternion_xyzw)).as_quat())
+                   for c in _s1_cycle().candidates)
+    planner = make_planner("sslnbv", checkpoint="s1-fold1", device=CPU, mirror=True)
+    with pytest.raises(ValueError, match="own mirror image"):
+        planner.reset(SimpleNamespace(candidates=chiral, n_candidates=33),
+                      np.random.default_rng(0))

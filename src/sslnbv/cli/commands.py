@@ -230,6 +230,8 @@ def evaluate(
                                              "what ig-oracle maximises)."),
     votes: int = typer.Option(1, help="pcnbv / sslnbv: average the prediction over this "
                               "many turns of the world (full-cylinder view sets: S1, S2)."),
+    mirror: bool = typer.Option(False, help="pcnbv / sslnbv: each vote also predicts on "
+                                "the world's mirror image (S1, S2)."),
     backend: str = typer.Option("local", help=BACKEND_HELP),
     ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
 ) -> None:
@@ -247,8 +249,8 @@ def evaluate(
         workers=workers or None, units=units, label=label,
         allow_seen_plants=allow_seen_plants, sensor=sensor, move_cost_per_m=move_cost,
         stop_gain_ratio=stop_gain_ratio, distance_budget_m=distance_budget,
-        organ_weights=_organ_weights(organ_weights), votes=votes, backend=backend,
-        ray_address=ray_address)
+        organ_weights=_organ_weights(organ_weights), votes=votes, mirror=mirror,
+        backend=backend, ray_address=ray_address)
     summary = run_evaluation(_scenario(scenario, views_file), planner, out, config,
                              [Path(d) for d in _csv(compare)])
     if json_out:

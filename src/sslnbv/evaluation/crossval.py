@@ -92,6 +92,8 @@ class EvalConfig:
     votes: int = 1
     """A learned planner's prediction averaged over this many turns of the world on a
     full-cylinder view set (:class:`~sslnbv.learning.planner.LearnedPlanner`)."""
+    mirror: bool = False
+    """Each of a learned planner's votes also predicts on the mirrored world (S1, S2)."""
     backend: str = "local"
     """Where the cycles run: ``local`` (a process pool of ``workers``) or ``ray`` (a Ray
     task each, :mod:`sslnbv.evaluation.ray_backend`); the results are the same."""
@@ -186,7 +188,8 @@ def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
 
 def _planner_kwargs(config: EvalConfig, fold: int) -> dict[str, Any]:
     kwargs: dict[str, Any] = ({"checkpoint": _fold_checkpoint(config, fold),
-                               "votes": config.votes} if config.checkpoint else {})
+                               "votes": config.votes, "mirror": config.mirror}
+                              if config.checkpoint else {})
     if config.device is not None:
         kwargs["device"] = config.device
     kwargs["move_cost_per_m"] = config.move_cost_per_m
@@ -208,7 +211,8 @@ def _job_key(scenario: Scenario, planner: str, config: EvalConfig,
             "move_cost_per_m": config.move_cost_per_m,
             "stop_gain_ratio": config.stop_gain_ratio,
             "distance_budget_m": config.distance_budget_m,
-            "organ_weights": config.organ_weights, "votes": config.votes}
+            "organ_weights": config.organ_weights, "votes": config.votes,
+            "mirror": config.mirror}
 
 
 def _checksum(path: Path) -> str:
@@ -248,7 +252,8 @@ def finish_evaluation(job: EvalJob) -> dict:
              "move_cost_per_m": config.move_cost_per_m,
              "stop_gain_ratio": config.stop_gain_ratio,
              "distance_budget_m": config.distance_budget_m,
-             "organ_weights": config.organ_weights, "votes": config.votes}
+             "organ_weights": config.organ_weights, "votes": config.votes,
+             "mirror": config.mirror}
     return write_results(job.out_dir, records, job.scenario.name, job.planner, extra)
 
 

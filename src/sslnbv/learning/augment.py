@@ -9,6 +9,12 @@ a sample the robot could have measured itself, label included: the new points a 
 sees do not change when camera and plant turn together. One robot motion then teaches the
 network at up to 11 candidate outputs instead of one. RW's semi-cylinder has no such
 symmetry, and :func:`candidate_symmetry` says so.
+
+The cylinder is also its own mirror image in a vertical plane through the axis: the
+mirrored camera is another candidate, its image flipped left to right, and it sees the
+mirror image of what the first one saw, so a mirrored state has exact labels too. The
+mirrored world holds the mirror image of the plant, a plant of the other handedness
+(:attr:`CandidateSymmetry.mirror`).
 """
 
 from __future__ import annotations
@@ -34,11 +40,27 @@ class CandidateSymmetry:
         Rotation k turns the world by ``angles_rad[k]`` (k = 0 is the identity).
     source : (K, M) int
         ``source[k, j]``: the candidate that rotation k moves onto candidate j.
+    mirror : (3, 3) float or None
+        The reflection (about the axis) in a vertical plane through it that maps the set
+        onto itself, each camera's image flipped left to right; None where none does.
+    mirror_source : (M,) int or None
+        ``mirror_source[j]``: the candidate the reflection moves onto candidate j.
     """
 
     axis_xy_m: np.ndarray
     angles_rad: np.ndarray
     source: np.ndarray
+    mirror: np.ndarray | None = None
+    mirror_source: np.ndarray | None = None
+
+    def transform_source(self, k: int, mirrored: bool = False) -> np.ndarray:
+        """(M,) ``src``: candidate j of the world mirrored (if ``mirrored``), then turned
+        by rotation k, is the original candidate ``src[j]``."""
+        if not mirrored:
+            return self.source[k]
+        if self.mirror_source is None:
+            raise ValueError("this view set is not its own mirror image")
+        return self.mirror_source[self.source[k]]
 
 
 def _rotation_z(angle_rad: float) -> np.ndarray:
@@ -50,35 +72,61 @@ def candidate_symmetry(candidates: tuple[Pose, ...],
                        tol_m: float = 1e-3) -> CandidateSymmetry | None:
     """The rotational symmetry of ``candidates`` about the vertical axis through their
     mean, or None where turning by 2 pi / (number of distinct angles) does not map every
-    camera (position and orientation) onto another."""
+    camera (position and orientation) onto another; with it the mirror symmetry in the
+    vertical plane through the axis and the first candidate, where there is one."""
     pos = np.array([p.position_m for p in candidates])
     axis = pos[:, :2].mean(axis=0)
     rel = pos[:, :2] - axis
     if np.linalg.norm(rel, axis=1).min() < tol_m:
         return None
+    rot = np.array([p.rotation for p in candidates])
     n = len(np.unique(np.round(np.arctan2(rel[:, 1], rel[:, 0]), 3)))
     angles = 2 * np.pi * np.arange(n) / n
-    rot = np.array([p.rotation for p in candidates])
-    source = []
-    for angle in angles:
-        r = _rotation_z(angle)
-        moved = (pos - [*axis, 0.0]) @ r.T + [*axis, 0.0]
-        dist = np.linalg.norm(moved[:, None, :] - pos[None, :, :], axis=-1)
-        target = dist.argmin(axis=1)  # candidate i moves onto candidate target[i]
-        turned = np.einsum("ab,ibc->iac", r, rot)
-        if (dist.min(axis=1).max() > tol_m or len(set(target)) != len(candidates)
-                or not np.allclose(turned, rot[target], atol=1e-3)):
-            return None
-        src = np.empty(len(candidates), dtype=np.int64)
-        src[target] = np.arange(len(candidates))
-        source.append(src)
-    return CandidateSymmetry(axis, angles, np.array(source))
+    source = [_source(pos, rot, axis, _rotation_z(a), tol_m) for a in angles]
+    if any(src is None for src in source):
+        return None
+    mirror = _reflection(float(np.arctan2(rel[0, 1], rel[0, 0])))
+    # a mirrored camera looks the same way with its image's x axis reversed
+    mirror_source = _source(pos, rot, axis, mirror, tol_m, flip=np.array([-1.0, 1.0, 1.0]))
+    return CandidateSymmetry(axis, angles, np.array(source),
+                             None if mirror_source is None else mirror, mirror_source)
 
 
-def turn_points(points: np.ndarray, sym: CandidateSymmetry, k: int) -> np.ndarray:
-    """(N, 3) points of the world turned by rotation ``k`` of ``sym``."""
+def _reflection(angle_rad: float) -> np.ndarray:
+    """The reflection in the vertical plane through the origin at ``angle_rad``."""
+    c, s = np.cos(2 * angle_rad), np.sin(2 * angle_rad)
+    return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _source(pos: np.ndarray, rot: np.ndarray, axis: np.ndarray, linear: np.ndarray,
+            tol_m: float, flip: np.ndarray | None = None) -> np.ndarray | None:
+    """``src`` with ``linear`` (about ``axis``) moving camera ``src[j]`` onto camera j,
+    position and orientation (each moved camera's axes times ``flip``); None where a
+    camera lands on none."""
+    centre = np.array([*axis, 0.0])
+    moved = (pos - centre) @ linear.T + centre
+    dist = np.linalg.norm(moved[:, None, :] - pos[None, :, :], axis=-1)
+    target = dist.argmin(axis=1)  # camera i moves onto camera target[i]
+    turned = np.einsum("ab,ibc->iac", linear, rot) * (1.0 if flip is None else flip)
+    if (dist.min(axis=1).max() > tol_m or len(set(target)) != len(pos)
+            or not np.allclose(turned, rot[target], atol=1e-3)):
+        return None
+    src = np.empty(len(pos), dtype=np.int64)
+    src[target] = np.arange(len(pos))
+    return src
+
+
+def turn_points(points: np.ndarray, sym: CandidateSymmetry, k: int,
+                mirrored: bool = False) -> np.ndarray:
+    """(N, 3) points of the world mirrored (if ``mirrored``), then turned by rotation
+    ``k`` of ``sym``: the cloud of :meth:`CandidateSymmetry.transform_source`'s world."""
+    linear = _rotation_z(sym.angles_rad[k])
+    if mirrored:
+        if sym.mirror is None:
+            raise ValueError("this view set is not its own mirror image")
+        linear = linear @ sym.mirror
     axis = np.array([*sym.axis_xy_m, 0.0])
-    return (points - axis) @ _rotation_z(sym.angles_rad[k]).T + axis
+    return (points - axis) @ linear.T + axis
 
 
 def rotate_batch(batch: ReplayBatch, sym: CandidateSymmetry,

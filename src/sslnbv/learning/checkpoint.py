@@ -40,7 +40,7 @@ import numpy as np
 import torch
 
 from sslnbv.learning.config import NetworkConfig, config_from_dict
-from sslnbv.learning.network import PCNBVNet
+from sslnbv.learning.network import PCNBVNet, bf16_is_fast
 
 FORMAT_VERSION = 2
 MAGIC = b"SSLNBV-CHECKPOINT"
@@ -147,8 +147,16 @@ def _corrupt(path: Path, why: str) -> ValueError:
 
 
 def network_from_checkpoint(ckpt: dict, device: torch.device) -> PCNBVNet:
-    """The trained network of a loaded checkpoint, on ``device``."""
+    """The trained network of a loaded checkpoint, on ``device``.
+
+    A network trained in ``bf16`` runs as ``auto`` (:attr:`NetworkConfig.precision`):
+    bf16 where ``device`` multiplies bf16 natively, fp32 elsewhere. Emulated bf16 is the
+    same arithmetic at a tenth of the speed (an 11-vote `fast` prediction: 0.82 s
+    against 0.125 s in fp32 on an AVX2-only CPU), and the weights are fp32 either way.
+    """
     cfg = config_from_dict(NetworkConfig, ckpt["network_config"])
+    if cfg.precision == "bf16" and not bf16_is_fast(device):
+        cfg = dataclasses.replace(cfg, precision="auto")
     net = PCNBVNet(cfg, int(ckpt["n_candidates"]))
     net.load_state_dict(ckpt["model"])
     return net.to(device)

@@ -39,16 +39,22 @@ class LearnedPlanner(Planner):
         symmetries, :func:`~sslnbv.learning.augment.candidate_symmetry`), each on its own
         sample of P^a. A turn maps candidates onto candidates, so every vote predicts the
         same M gains; 1 (default) is the paper's single prediction.
+    mirror : bool
+        Ours, not the paper's: each vote also predicts on the mirror image of its turned
+        world (the cylinder is its own mirror image,
+        :attr:`~sslnbv.learning.augment.CandidateSymmetry.mirror`), 2 x ``votes``
+        predictions in all.
     """
 
     def __init__(self, checkpoint: str | Path | None = None,
-                 device: torch.device | None = None, votes: int = 1) -> None:
+                 device: torch.device | None = None, votes: int = 1,
+                 mirror: bool = False) -> None:
         if checkpoint is None:
             raise ValueError("a learned planner needs a checkpoint: pass checkpoint=PATH "
                              "(train one with the SSL-NBV or PC-NBV trainer)")
         if votes < 1:
             raise ValueError(f"votes must be at least 1, got {votes}")
-        self.votes = votes
+        self.votes, self.mirror = votes, mirror
         self.symmetry: CandidateSymmetry | None = None
         self.device = device or pick_device()
         ckpt = load_checkpoint(checkpoint, map_location=self.device)
@@ -65,12 +71,15 @@ class LearnedPlanner(Planner):
             raise ValueError(f"the checkpoint predicts {self.net.n_candidates} views, this "
                              f"cycle has {cycle.n_candidates}; use a checkpoint trained on "
                              f"this view set")
-        if self.votes > 1:
+        if self.votes > 1 or self.mirror:
             self.symmetry = candidate_symmetry(cycle.candidates)
             if self.symmetry is None:
                 raise ValueError(f"votes={self.votes} needs candidates on a full cylinder "
                                  f"(S1, S2); this view set has no rotational symmetry: "
                                  f"use votes=1")
+            if self.mirror and self.symmetry.mirror is None:
+                raise ValueError("mirror votes need a view set that is its own mirror "
+                                 "image (S1, S2); this one is not: leave mirror off")
         super().reset(cycle, rng)
 
     def predict(self, state: CycleState) -> np.ndarray:
@@ -85,17 +94,19 @@ class LearnedPlanner(Planner):
         return ig
 
     def _voted(self, state: CycleState, sym: CandidateSymmetry) -> np.ndarray:
-        """The mean prediction over :attr:`votes` turns; turn k's candidate j is the
-        original candidate ``sym.source[k, j]``."""
+        """The mean prediction over :attr:`votes` turns (each also mirrored with
+        :attr:`mirror`); in transformed world t, candidate j is the original candidate
+        ``src[t, j]``."""
         n = len(sym.angles_rad)
         turns = np.round(np.arange(self.votes) * n / self.votes).astype(int) % n
+        worlds = [(int(k), m) for m in (False, True)[:1 + self.mirror] for k in turns]
         points = np.stack([turn_points(sample_points(state.accumulated, self.net.cfg.n_points,
-                                                     self.rng), sym, k) for k in turns])
-        src = sym.source[turns]  # (votes, M)
+                                                     self.rng), sym, k, m) for k, m in worlds])
+        src = np.stack([sym.transform_source(k, m) for k, m in worlds])  # (worlds, M)
         ig = np.zeros(len(state.visited), dtype=np.float64)
         np.add.at(ig, src, predict_ig(self.net, points.astype(np.float32), state.visited[src],
-                                      self.device))  # one forward pass for all votes
-        return (ig / self.votes).astype(np.float32)
+                                      self.device))  # one forward pass for all worlds
+        return (ig / len(worlds)).astype(np.float32)
 
     def select(self, state: CycleState) -> int:
         return self.choose(state, self.predict(state))
