@@ -54,13 +54,18 @@ def test_quick_json_has_every_figure(quick):
     assert "1" in quick["ig_prediction_pcnbv_by_threads"]
     assert quick["precision"] in ("fp32", "bf16")
     assert quick["train_step_fast_s"] == quick["train_step_s"]["fast"]
+    assert isinstance(quick["bf16_native"], bool)
     for p in ("paper", "fast"):
         by = quick["train_step_s_by_precision"][p]
-        assert set(by) == {"fp32", "bf16"} and all(_positive_float(v) for v in by.values())
+        assert set(by) == {"fp32", "bf16"} and _positive_float(by["fp32"])
+        # bf16 is timed where the CPU computes it natively, never emulated
+        assert _positive_float(by["bf16"]) if quick["bf16_native"] else by["bf16"] is None
         assert by[quick["precision"]] == quick["train_step_s"][p]
+    best = max(quick["gemm_gflops"], quick["gemm_gflops_bf16"] * quick["bf16_native"])
     for p in PRESETS:
         assert quick["projected_T_s"][p] == pytest.approx(50_000 * quick["iteration_s"][p])
         assert set(quick["train_gemm_share_by_precision"][p]) == {"fp32", "bf16"}
+        assert quick["train_step_floor_s"][p] == pytest.approx(quick["train_gflop"][p] / best)
 
 
 def test_quick_json_checks_and_scaling(quick):

@@ -353,19 +353,23 @@ def bench_learning(quick: bool, repeats: int, gemm_gflops: float, device: Any,
     device-independent) to :func:`bench_cycle_steps` of it. The paper network comes
     back under ``"paper_net"`` (not JSON: :func:`run_bench` reuses it and drops it).
     ``train_step_s_by_precision`` times the :data:`PRECISION_PRESETS` steps at both
-    precisions.
+    precisions, the other one only where ``device`` computes it natively (None where bf16
+    would be emulated: the same arithmetic ten to a hundred times slower).
     """
     import torch
+
+    from sslnbv.learning.network import bf16_is_fast
 
     cycle = cycle or bench_scene(get_scenario("s1"))
     cycle_steps = cycle_steps or bench_cycle_steps(cycle, repeats)
     per = {p: _learning_preset(p, cycle, quick, repeats, gemm_gflops, device, cycle_steps,
                                precision) for p in PRESETS}
     other = "fp32" if precision == "bf16" else "bf16"
+    native = other == "fp32" or bf16_is_fast(torch.device(device))
     by_precision = {p: {precision: per[p]["train_step_s"],
                         other: _train_figure(p, other, cycle.state.accumulated,
                                              cycle.n_candidates, device, quick,
-                                             repeats)["seconds"]}
+                                             repeats)["seconds"] if native else None}
                     for p in PRECISION_PRESETS}
     paper = per["paper"]
     out: dict[str, Any] = {
@@ -474,7 +478,7 @@ def run_bench(quick: bool = False, device: str | None = None,
 def _run_bench(quick: bool, device: str | None, threads: int, precision: str) -> dict:
     import torch
 
-    from sslnbv.learning.network import resolve_precision
+    from sslnbv.learning.network import bf16_is_fast, resolve_precision
 
     torch.set_num_threads(threads)
     start = time.perf_counter()
@@ -518,6 +522,11 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
     out["train_gemm_share_by_precision"] = {
         p: {k: out["train_gflops"][p] / out[key] for k, key in
             (("fp32", "gemm_gflops"), ("bf16", "gemm_gflops_bf16"))} for p in PRESETS}
+    out["bf16_native"] = bf16_is_fast(torch.device("cpu"))
+    # A step cannot beat the time of its FLOPs at the machine's best native GEMM rate:
+    # a target below this floor needs other hardware or fewer FLOPs, not faster code.
+    best = max(out["gemm_gflops"], out["gemm_gflops_bf16"] if out["bf16_native"] else 0.0)
+    out["train_step_floor_s"] = {p: out["train_gflop"][p] / best for p in PRESETS}
     net = out.pop("paper_net")
     lap("learning")
     torch.set_num_threads(threads)

@@ -110,14 +110,17 @@ def render_bench(result: dict) -> list:
         voxel.add_row(c, _ms(t))
     precision = Table(title=f"Training step by precision, and T = {PAPER_T:,} iterations",
                       box=box.SIMPLE)
-    for col in ("preset", "fp32 ms", "bf16 ms", "GFLOP/step", "of fp32 / bf16 GEMM",
-                "T iterations, h"):
+    for col in ("preset", "fp32 ms", "bf16 ms", "GFLOP/step", "GEMM floor ms",
+                "of fp32 / bf16 GEMM", "T iterations, h"):
         precision.add_column(col)
+    if not result["bf16_native"]:
+        precision.caption = "bf16 ms: not timed, this CPU has no native bf16 (emulated)"
     for p in PRESETS:
         by = result["train_step_s_by_precision"].get(p, {})
         share = result["train_gemm_share_by_precision"][p]
         precision.add_row(p, _ms(by.get("fp32")), _ms(by.get("bf16")),
                           f"{result['train_gflop'][p]:.1f}",
+                          _ms(result["train_step_floor_s"][p]),
                           f"{share['fp32']:.0%} / {share['bf16']:.0%}",
                           f"{result['projected_T_s'][p] / 3600:.1f}")
     return [head, table, precision, steps, growth, voxel]
