@@ -170,13 +170,18 @@ def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
                  plants=tuple(toy_objs), folds=((toy_objs[0],),))
     init = train_method("sslnbv", s1, tmp_path / "s1", preset="tiny")["checkpoint"]
     world = replace(get_scenario("rw"), camera=CameraIntrinsics(160, 120),
-                    plants=tuple(toy_objs), folds=((toy_objs[0],), (toy_objs[1],)))
-    report = run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=Path(init))
+                    plants=tuple(toy_objs), folds=((toy_objs[1],), (toy_objs[0],)))
+    with pytest.raises(ValueError, match="rw has folds 1-2"):
+        run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, folds=(3,))
+    # the second fold (test plant toy_objs[0], which init never saw) instead of the first
+    report = run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=Path(init),
+                            folds=(2,))
+    assert (tmp_path / "rw" / "fold2").is_dir() and not (tmp_path / "rw" / "fold1").exists()
     text = report.read_text()
     for planner in ("random", "predefined", "oracle", "sslnbv", "pcnbv"):
         assert f"| {planner} |" in text
     assert "None" not in text  # a threshold never reached reads "> 15"
     assert "Annotation efficiency (Fig. 11)" in text
     assert (tmp_path / "rw" / "dataset" / "views.json").is_file()
-    finetuned = tmp_path / "rw" / "fold1"
+    finetuned = tmp_path / "rw" / "fold2"
     assert {p.name for p in finetuned.iterdir()} == {"sslnbv-finetuned", "pcnbv-finetuned"}

@@ -495,6 +495,8 @@ def experiment(
                                "cycles kept in each records.jsonl)."),
     backend: str = typer.Option("local", help=BACKEND_HELP),
     ray_address: str | None = typer.Option(None, help=RAY_ADDRESS_HELP),
+    folds: str | None = typer.Option(None, help="Folds to run instead of the budget's "
+                                     "(fast: 1), e.g. 1,2,3,4,5; a rerun adds them."),
 ) -> None:
     """Run a whole experiment of the paper: training, every planner, report.md; a rerun
     into --out resumes from what it holds."""
@@ -502,7 +504,8 @@ def experiment(
 
     _validate(out_dir=out, workers=(workers, 0), seed=(seed, 0))
     report = run_experiment(name, out, budget, seed, workers or None, init,
-                            backend=backend, ray_address=ray_address, force=force)
+                            backend=backend, ray_address=ray_address, force=force,
+                            folds=tuple(int(f) for f in _csv(folds)) if folds else None)
     console.print(f"report written to {report}")
 
 

@@ -101,8 +101,12 @@ BUDGETS = {
 def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0,
                    workers: int | None = None, init: Path | None = None,
                    scenario: Scenario | None = None, backend: str = "local",
-                   ray_address: str | None = None, force: bool = False) -> Path:
+                   ray_address: str | None = None, force: bool = False,
+                   folds: tuple[int, ...] | None = None) -> Path:
     """Run experiment ``name`` (s1, s2, rw) and write ``out_dir/report.md``.
+
+    ``folds`` replaces the budget's folds (``fast``: fold 1 only): a rerun with more
+    folds into the same ``out_dir`` keeps the folds already done and adds the others.
 
     ``scenario`` replaces the named scenario's world (its plants and folds, say) while
     keeping the experiment's protocol. The evaluations run on ``backend`` (``workers``
@@ -115,6 +119,12 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
     b = replace(BUDGETS[budget], redo=force)
     out_dir = Path(out_dir)
     scenario = scenario or get_scenario(name)
+    if folds is not None:
+        unknown = sorted(set(folds) - set(range(1, len(scenario.folds) + 1)))
+        if unknown or not folds:
+            raise ValueError(f"--folds {','.join(map(str, folds))}: {name} has folds "
+                             f"1-{len(scenario.folds)}")
+        b = replace(b, folds=tuple(folds))
     if b.camera is not None:
         scenario = replace(scenario, camera=b.camera)
     runner = {"s1": _s1, "s2": _s2, "rw": _rw}[name]
