@@ -65,6 +65,8 @@ under). The network figures are at the run's ``precision``."""
 PAPER_T = 50_000
 """The paper's training iterations T, for the projected wall time of a run."""
 PRECISION_PRESETS = ("paper", "fast")
+EMULATED_GEMM_N = 256
+"""Matrix size of the bf16 GEMM rate where the CPU has no native bf16 (2048 elsewhere)."""
 """Presets whose training step is also timed at the other precision."""
 
 
@@ -497,11 +499,13 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
     lap("scene")
     cpu_precision = resolve_precision(precision, torch.device("cpu"))
     n_gemm = 1024 if quick else 2048
+    # emulated bf16 multiplies at well under 1 GFLOP/s: a 2048^2 product would take a minute
+    n_bf16 = n_gemm if bf16_is_fast(torch.device("cpu")) else EMULATED_GEMM_N
     out: dict[str, Any] = {"machine": machine(), "quick": quick, "precision": cpu_precision,
                            "camera": f"{s1.camera.width_px}x{s1.camera.height_px}",
                            "plant": BENCH_PLANT, "repeats": repeats,
                            "gemm_gflops": gemm_gflops(n=n_gemm, repeats=repeats),
-                           "gemm_gflops_bf16": gemm_gflops(n=n_gemm, repeats=repeats,
+                           "gemm_gflops_bf16": gemm_gflops(n=n_bf16, repeats=repeats,
                                                            precision="bf16")}
     steps = bench_cycle_steps(cycle, repeats)
     out["capture_s"] = steps["capture"]
