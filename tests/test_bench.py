@@ -65,7 +65,9 @@ def test_quick_json_has_every_figure(quick):
     for p in PRESETS:
         assert quick["projected_T_s"][p] == pytest.approx(50_000 * quick["iteration_s"][p])
         assert set(quick["train_gemm_share_by_precision"][p]) == {"fp32", "bf16"}
-        assert quick["train_step_floor_s"][p] == pytest.approx(quick["train_gflop"][p] / best)
+        for kind in ("train_step", "prediction"):
+            gflop = quick["train_gflop" if kind == "train_step" else "prediction_gflop"][p]
+            assert quick[f"{kind}_floor_s"][p] == pytest.approx(gflop / best)
 
 
 def test_quick_json_checks_and_scaling(quick):

@@ -527,10 +527,11 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
         p: {k: out["train_gflops"][p] / out[key] for k, key in
             (("fp32", "gemm_gflops"), ("bf16", "gemm_gflops_bf16"))} for p in PRESETS}
     out["bf16_native"] = bf16_is_fast(torch.device("cpu"))
-    # A step cannot beat the time of its FLOPs at the machine's best native GEMM rate:
+    # A step (a prediction) cannot beat its FLOPs' time at the best native GEMM rate:
     # a target below this floor needs other hardware or fewer FLOPs, not faster code.
     best = max(out["gemm_gflops"], out["gemm_gflops_bf16"] if out["bf16_native"] else 0.0)
     out["train_step_floor_s"] = {p: out["train_gflop"][p] / best for p in PRESETS}
+    out["prediction_floor_s"] = {p: out["prediction_gflop"][p] / best for p in PRESETS}
     net = out.pop("paper_net")
     lap("learning")
     torch.set_num_threads(threads)

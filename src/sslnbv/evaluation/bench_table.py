@@ -73,6 +73,9 @@ def render_bench(result: dict) -> list:
     row("PC-NBV IG, paper net", "ig_prediction_pcnbv_s",
         f"{result['ig_prediction_pcnbv_gflops']:.1f} "
         f"({result['ig_prediction_pcnbv_gemm_share']:.0%})")
+    floor = result.get("prediction_floor_s", {})  # older bench.json files lack it
+    table.add_row("  its FLOPs at the GEMM rate", _ms(floor.get("paper")),
+                  *gpu_cols, "", "", "", "")
     for n, t in result.get("ig_prediction_pcnbv_by_threads", {}).items():
         table.add_row(f"  at {n} torch thread{'s' * (n != '1')}", _ms(t["median_s"]),
                       *gpu_cols, "", "", "", "")
@@ -113,14 +116,16 @@ def render_bench(result: dict) -> list:
     for col in ("preset", "fp32 ms", "bf16 ms", "GFLOP/step", "GEMM floor ms",
                 "of fp32 / bf16 GEMM", "T iterations, h"):
         precision.add_column(col)
-    if not result["bf16_native"]:
+    native = result.get("bf16_native", True)
+    if not native:
         precision.caption = "bf16 ms: not timed, this CPU has no native bf16 (emulated)"
     for p in PRESETS:
         by = result["train_step_s_by_precision"].get(p, {})
         share = result["train_gemm_share_by_precision"][p]
         precision.add_row(p, _ms(by.get("fp32")), _ms(by.get("bf16")),
                           f"{result['train_gflop'][p]:.1f}",
-                          _ms(result["train_step_floor_s"][p]),
-                          f"{share['fp32']:.0%} / {share['bf16']:.0%}",
+                          _ms(result.get("train_step_floor_s", {}).get(p)),
+                          f"{share['fp32']:.0%} / "
+                          + (f"{share['bf16']:.0%}" if native else "-"),
                           f"{result['projected_T_s'][p] / 3600:.1f}")
     return [head, table, precision, steps, growth, voxel]
