@@ -279,11 +279,11 @@ def models(
     table = Table(title="Shipped networks (--checkpoint NAME)",
                   caption="trained on the scenario's other plants (--json: every field)")
     for col in ("name", "method", "label", "updates", "test plants", "test AUC"):
-        table.add_column(col, no_wrap=col in ("name", "updates"))
+        table.add_column(col, no_wrap=col != "test plants")
     for c in cards:
         swa = c.get("averaged_from")
         table.add_row(c["name"], c["method"], c["label"], str(c["iterations"]) + (
-                      f" (SWA {min(swa)}-{max(swa)})" if swa else ""),
+                      f" SWA {min(swa)}-{max(swa)}" if swa else ""),
                       ",".join(c["test_plants"]), f"{c['test_result']['auc']:.3f}")
     console.print(table)
 
