@@ -277,12 +277,13 @@ def models(
     from rich.table import Table
 
     table = Table(title="Shipped networks (--checkpoint NAME)",
-                  caption="trained on the scenario's other plants (--json: every field)")
-    for col in ("name", "method", "label", "updates", "test plants", "test AUC"):
-        table.add_column(col, no_wrap=col != "test plants")
+                  caption="trained on the scenario's other plants; label coverage: PC-NBV "
+                  "(--json: every field)")
+    for col in ("name", "label", "updates", "test plants", "AUC"):
+        table.add_column(col, no_wrap=True)
     for c in cards:
         swa = c.get("averaged_from")
-        table.add_row(c["name"], c["method"], c["label"], str(c["iterations"]) + (
+        table.add_row(c["name"], c["label"], str(c["iterations"]) + (
                       f" SWA {min(swa)}-{max(swa)}" if swa else ""),
                       ",".join(c["test_plants"]), f"{c['test_result']['auc']:.3f}")
     console.print(table)
