@@ -34,3 +34,26 @@ def test_denormal_flushing_does_not_leak_into_scipy():
                torch.device("cpu"))
     line = np.c_[0.01 * np.arange(50), np.zeros(50), np.zeros(50)]
     assert len(statistical_outlier_removal(np.r_[line, [[5.0, 5.0, 5.0]]], 5, 1.0)) == 50
+
+
+def test_training_in_emulated_bf16_is_warned_of(tmp_path, toy_objs, caplog):
+    """--precision bf16 where the hardware has no native bf16 trains ten times slower
+    for the same arithmetic: the run says so; with native bf16 it stays quiet."""
+    from dataclasses import replace
+
+    from sslnbv.geometry.camera import CameraIntrinsics
+    from sslnbv.learning.network import bf16_is_fast, pick_device
+    from sslnbv.learning.train import train_method
+    from sslnbv.world.scenarios import get_scenario
+
+    world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
+                    plants=tuple(toy_objs), folds=((toy_objs[0],),))
+    with caplog.at_level("WARNING", logger="sslnbv.learning.train"):
+        train_method("sslnbv", world, tmp_path / "bf16", preset="tiny", iterations=2,
+                     precision="bf16")
+    assert ("emulated" in caplog.text) == (not bf16_is_fast(pick_device()))
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="sslnbv.learning.train"):
+        train_method("sslnbv", world, tmp_path / "auto", preset="tiny", iterations=2,
+                     precision="auto")
+    assert "emulated" not in caplog.text

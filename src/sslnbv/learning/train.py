@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -20,12 +21,15 @@ from sslnbv.learning.config import (
     parse_settings,
     ssl_config,
 )
+from sslnbv.learning.network import bf16_is_fast, pick_device
 from sslnbv.learning.offline import train_pcnbv
 from sslnbv.learning.online import train_sslnbv
 from sslnbv.progress import progress_bar
 from sslnbv.world.dataset import read_dataset_meta
 from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Scenario
+
+log = logging.getLogger(__name__)
 
 METHODS = ("sslnbv", "pcnbv")
 RUN_FILES = (CHECKPOINT_NAME, "metrics.csv")
@@ -79,7 +83,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
                               parse_settings(SSLConfig, settings))
         total, trainer = ssl.iterations, (partial(train_sslnbv, ssl) if actors is None
                                           else partial(train_actors, ssl, actors))
-        cycle_label = ssl.label
+        cycle_label, net_precision = ssl.label, ssl.network.precision
     else:
         if actors is not None:
             raise ValueError("--actors is a mode of online training: use --method sslnbv")
@@ -92,6 +96,10 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
                 iterations * off.batch_size / off.n_samples))})
         total, trainer = off.epochs, partial(train_pcnbv, off)
         cycle_label = "share" if off.label == "coverage" else off.label
+        net_precision = off.network.precision
+    if net_precision == "bf16" and not bf16_is_fast(pick_device()):
+        log.warning("bf16 on this %s is emulated, the same arithmetic about ten times "
+                    "slower: train with --precision auto (fp32 here)", pick_device().type)
     factory = CycleFactory(scenario, train_plants, dataset=dataset, units=units,
                            label=cycle_label, sensor=sensor)
     with held_directory(out_dir):
