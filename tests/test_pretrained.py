@@ -27,7 +27,7 @@ SHIPPED = pretrained_names()
 def test_networks_are_shipped_and_small():
     assert "s1-fold1" in SHIPPED
     total = sum((PRETRAINED_DIR / f"{n}.pt").stat().st_size for n in SHIPPED)
-    assert total < 20e6
+    assert total < 25e6  # about 2 MB a `fast` network: SSL-NBV and PC-NBV per fold
 
 
 @pytest.mark.parametrize("name", SHIPPED)
