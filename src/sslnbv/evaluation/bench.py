@@ -500,7 +500,8 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
     cpu_precision = resolve_precision(precision, torch.device("cpu"))
     n_gemm = 1024 if quick else 2048
     # emulated bf16 multiplies at well under 1 GFLOP/s: a 2048^2 product would take a minute
-    n_bf16 = n_gemm if bf16_is_fast(torch.device("cpu")) else EMULATED_GEMM_N
+    bf16_native = bf16_is_fast(torch.device("cpu"))
+    n_bf16 = n_gemm if bf16_native else EMULATED_GEMM_N
     out: dict[str, Any] = {"machine": machine(), "quick": quick, "precision": cpu_precision,
                            "camera": f"{s1.camera.width_px}x{s1.camera.height_px}",
                            "plant": BENCH_PLANT, "repeats": repeats,
@@ -526,10 +527,10 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
     out["train_gemm_share_by_precision"] = {
         p: {k: out["train_gflops"][p] / out[key] for k, key in
             (("fp32", "gemm_gflops"), ("bf16", "gemm_gflops_bf16"))} for p in PRESETS}
-    out["bf16_native"] = bf16_is_fast(torch.device("cpu"))
+    out["bf16_native"] = bf16_native
     # A step (a prediction) cannot beat its FLOPs' time at the best native GEMM rate:
     # a target below this floor needs other hardware or fewer FLOPs, not faster code.
-    best = max(out["gemm_gflops"], out["gemm_gflops_bf16"] if out["bf16_native"] else 0.0)
+    best = max(out["gemm_gflops"], out["gemm_gflops_bf16"] if bf16_native else 0.0)
     out["train_step_floor_s"] = {p: out["train_gflop"][p] / best for p in PRESETS}
     out["prediction_floor_s"] = {p: out["prediction_gflop"][p] / best for p in PRESETS}
     net = out.pop("paper_net")

@@ -58,9 +58,20 @@ class CandidateSymmetry:
         by rotation k, is the original candidate ``src[j]``."""
         if not mirrored:
             return self.source[k]
-        if self.mirror_source is None:
+        return self._mirror()[1][self.source[k]]
+
+    def transform_linear(self, k: int, mirrored: bool = False) -> np.ndarray:
+        """(3, 3) linear part (about the axis) of the same map of the world."""
+        linear = _rotation_z(self.angles_rad[k])
+        if not mirrored:
+            return linear
+        return linear @ self._mirror()[0]
+
+    def _mirror(self) -> tuple[np.ndarray, np.ndarray]:
+        """(mirror, mirror_source), or a clear error where the set has no mirror."""
+        if self.mirror is None or self.mirror_source is None:
             raise ValueError("this view set is not its own mirror image")
-        return self.mirror_source[self.source[k]]
+        return self.mirror, self.mirror_source
 
 
 def _rotation_z(angle_rad: float) -> np.ndarray:
@@ -120,13 +131,8 @@ def turn_points(points: np.ndarray, sym: CandidateSymmetry, k: int,
                 mirrored: bool = False) -> np.ndarray:
     """(N, 3) points of the world mirrored (if ``mirrored``), then turned by rotation
     ``k`` of ``sym``: the cloud of :meth:`CandidateSymmetry.transform_source`'s world."""
-    linear = _rotation_z(sym.angles_rad[k])
-    if mirrored:
-        if sym.mirror is None:
-            raise ValueError("this view set is not its own mirror image")
-        linear = linear @ sym.mirror
     axis = np.array([*sym.axis_xy_m, 0.0])
-    return (points - axis) @ linear.T + axis
+    return (points - axis) @ sym.transform_linear(k, mirrored).T + axis
 
 
 def rotate_batch(batch: ReplayBatch, sym: CandidateSymmetry,
