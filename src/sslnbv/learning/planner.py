@@ -74,9 +74,10 @@ class LearnedPlanner(Planner):
         if self.votes > 1 or self.mirror:
             self.symmetry = candidate_symmetry(cycle.candidates)
             if self.symmetry is None:
-                raise ValueError(f"votes={self.votes} needs candidates on a full cylinder "
-                                 f"(S1, S2); this view set has no rotational symmetry: "
-                                 f"use votes=1")
+                asked = f"votes={self.votes}" + (" with mirror" if self.mirror else "")
+                raise ValueError(f"{asked} needs candidates on a full cylinder (S1, S2); "
+                                 f"this view set has no rotational symmetry: use votes=1"
+                                 + (" without mirror" if self.mirror else ""))
             if self.mirror and self.symmetry.mirror is None:
                 raise ValueError("mirror votes need a view set that is its own mirror "
                                  "image (S1, S2); this one is not: leave mirror off")
