@@ -168,14 +168,17 @@ def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
 
     s1 = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                  plants=tuple(toy_objs), folds=((toy_objs[0],),))
-    init = train_method("sslnbv", s1, tmp_path / "s1", preset="tiny")["checkpoint"]
+    init = {m: Path(train_method(m, s1, tmp_path / m, preset="tiny", samples=8)["checkpoint"])
+            for m in ("sslnbv", "pcnbv")}
     world = replace(get_scenario("rw"), camera=CameraIntrinsics(160, 120),
                     plants=tuple(toy_objs), folds=((toy_objs[1],), (toy_objs[0],)))
     with pytest.raises(ValueError, match="rw has folds 1-2"):
         run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, folds=(3,))
+    with pytest.raises(ValueError, match="--init .* is a pcnbv network, not sslnbv"):
+        run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=init["pcnbv"])
     # the second fold (test plant toy_objs[0], which init never saw) instead of the first
-    report = run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=Path(init),
-                            folds=(2,))
+    report = run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=init["sslnbv"],
+                            init_pcnbv=init["pcnbv"], folds=(2,))
     assert (tmp_path / "rw" / "fold2").is_dir() and not (tmp_path / "rw" / "fold1").exists()
     text = report.read_text()
     for planner in ("random", "predefined", "oracle", "sslnbv", "pcnbv"):
@@ -185,3 +188,6 @@ def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
     assert (tmp_path / "rw" / "dataset" / "views.json").is_file()
     finetuned = tmp_path / "rw" / "fold2"
     assert {p.name for p in finetuned.iterdir()} == {"sslnbv-finetuned", "pcnbv-finetuned"}
+    for m in ("sslnbv", "pcnbv"):  # each fine-tuned from its own start network
+        ckpt = load_checkpoint(finetuned / f"{m}-finetuned" / "checkpoint.pt")
+        assert ckpt["provenance"]["init"] == str(init[m])

@@ -54,6 +54,23 @@ def test_a_rerun_runs_only_the_cycles_not_kept(tmp_path, small_s1):
     assert len(ran) == 10  # redo: the kept cycles are discarded
 
 
+def test_a_rerun_with_more_folds_runs_only_the_new_fold(tmp_path, small_s1, toy_objs):
+    """Adding a fold (``experiment --folds``) keeps the cycles of the folds done, and
+    the merged results equal a run of all the folds from scratch."""
+    two = replace(small_s1, plants=tuple(toy_objs), folds=((toy_objs[0],), (toy_objs[1],)))
+    ran = []
+    for folds, new in (([1], 2), ([1, 2], 2), ([2], 0), ([1, 2], 0)):
+        config = EvalConfig(folds=folds, reps=2, seed=3, workers=1)
+        run_evaluation(two, "random", tmp_path / "grown", config, progress=lambda: ran.append(1))
+        assert len(ran) == new, folds  # fold 1 kept while fold 2 ran alone, and back
+        ran.clear()
+    run_evaluation(two, "random", tmp_path / "fresh", config)
+    assert _cycles(tmp_path / "grown" / "runs.csv") == _cycles(tmp_path / "fresh" / "runs.csv")
+    run_evaluation(two, "random", tmp_path / "grown", replace(config, seed=4),
+                   progress=lambda: ran.append(1))
+    assert len(ran) == 4  # another job: every fold afresh
+
+
 def test_a_resumed_run_keeps_what_a_record_holds(tmp_path, small_s1):
     """records.jsonl keeps distance, best gain and organ ratios: a rerun that reads every
     cycle back writes the runs.csv of the run that ran them (timing aside)."""

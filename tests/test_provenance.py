@@ -31,3 +31,24 @@ def test_a_checkpoint_refuses_its_training_plants(tmp_path, toy_objs):
     assert prov["plants"] == ["toy2"] and prov["plants_seen"] == ["toy1", "toy2"]
     code, out = invoke(*args[:4], tuned / "checkpoint.pt", *args[5:], "--plants", unseen)
     assert code == 2 and "toy2" in out
+
+
+def test_a_copy_made_by_git_archive_knows_its_commit(tmp_path):
+    """Runs from a copy of ``src`` outside git still record their code's commit."""
+    import subprocess
+    import sys
+
+    from sslnbv.learning.train import COMMIT_STAMP, stamped_commit
+
+    repo = Path(__file__).resolve().parents[1]
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
+                          text=True, check=True).stdout.strip()
+    archive = subprocess.run(["git", "archive", "HEAD", "src"], cwd=repo,
+                             capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tmp_path)], input=archive, check=True)
+    code = "from sslnbv.learning.train import git_commit; print(git_commit())"
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, check=True, env={"PYTHONPATH": str(tmp_path / "src")})
+    assert out.stdout.strip() == head
+    # the checkout's own stamp is the placeholder: no commit read from it
+    assert stamped_commit(repo / "src" / "sslnbv" / COMMIT_STAMP) is None

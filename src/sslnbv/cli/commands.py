@@ -489,8 +489,10 @@ def experiment(
     out: Path = typer.Option(..., help="Experiment directory; ends in report.md."),
     seed: int = typer.Option(0, help="Seed of training and of the evaluation episodes."),
     workers: int = typer.Option(0, help="Evaluation worker processes (0: all cores)."),
-    init: Path | None = typer.Option(None, help="s2/rw: the S1 checkpoint to fine-tune "
-                                    "(default: train S1 first at this budget)."),
+    init: Path | None = typer.Option(None, help="s2/rw: the S1 SSL-NBV checkpoint to "
+                                    "fine-tune (default: train it first at this budget)."),
+    init_pcnbv: Path | None = typer.Option(None, help="s2/rw: the S1 PC-NBV checkpoint "
+                                           "(default: train it first at this budget)."),
     force: bool = typer.Option(False, help="Redo every stage; by default a rerun into the "
                                "same --out resumes training runs and evaluations (the "
                                "cycles kept in each records.jsonl)."),
@@ -506,7 +508,8 @@ def experiment(
     _validate(out_dir=out, workers=(workers, 0), seed=(seed, 0))
     report = run_experiment(name, out, budget, seed, workers or None, init,
                             backend=backend, ray_address=ray_address, force=force,
-                            folds=tuple(int(f) for f in _csv(folds)) if folds else None)
+                            folds=tuple(int(f) for f in _csv(folds)) if folds else None,
+                            init_pcnbv=init_pcnbv)
     console.print(f"report written to {report}")
 
 

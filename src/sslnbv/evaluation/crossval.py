@@ -175,7 +175,8 @@ def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
     journal_path = Path(out_dir) / JOURNAL_NAME
     if config.redo and journal_path.is_file():
         journal_path.unlink()
-    journal = Journal(Path(out_dir), _job_key(scenario, planner, config, sets, label))
+    journal = Journal(Path(out_dir), _job_key(scenario, planner, config, label),
+                      _fold_keys(config, sets))
     batches = []
     for fold in sets:
         todo = [e for e in episodes if e.fold == fold and e not in journal.done]
@@ -197,22 +198,26 @@ def _planner_kwargs(config: EvalConfig, fold: int) -> dict[str, Any]:
 
 
 def _job_key(scenario: Scenario, planner: str, config: EvalConfig,
-             sets: dict[int, tuple[str, ...]], label: str) -> dict[str, Any]:
-    """What fixes the records of a job: a rerun that differs in any of it starts afresh."""
-    ckpts = {str(k): _checksum(_fold_checkpoint(config, k)) for k in sets} \
-        if config.checkpoint else None
+             label: str) -> dict[str, Any]:
+    """What fixes the records of every fold of a job: a rerun that differs in any of it
+    starts afresh."""
     world = hashlib.sha256(repr(scenario).encode()).hexdigest()
     from sslnbv.learning.train import git_commit
 
     return {"scenario": world, "code": git_commit(), "planner": planner, "label": label,
-            "seed": config.seed, "folds": {str(k): list(v) for k, v in sets.items()},
-            "checkpoints": ckpts, "dataset": str(config.dataset), "units": config.units,
+            "seed": config.seed, "dataset": str(config.dataset), "units": config.units,
             "device": config.device, "sensor": config.sensor,
             "move_cost_per_m": config.move_cost_per_m,
             "stop_gain_ratio": config.stop_gain_ratio,
             "distance_budget_m": config.distance_budget_m,
             "organ_weights": config.organ_weights, "votes": config.votes,
             "mirror": config.mirror}
+
+
+def _fold_keys(config: EvalConfig, sets: dict[int, tuple[str, ...]]) -> dict[int, Any]:
+    """What fixes one fold's records: its test plants and its checkpoint's checksum."""
+    return {k: {"plants": list(plants), "checkpoint": _checksum(_fold_checkpoint(config, k))
+                if config.checkpoint else None} for k, plants in sets.items()}
 
 
 def _checksum(path: Path) -> str:

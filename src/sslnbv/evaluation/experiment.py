@@ -102,8 +102,12 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
                    workers: int | None = None, init: Path | None = None,
                    scenario: Scenario | None = None, backend: str = "local",
                    ray_address: str | None = None, force: bool = False,
-                   folds: tuple[int, ...] | None = None) -> Path:
+                   folds: tuple[int, ...] | None = None,
+                   init_pcnbv: Path | None = None) -> Path:
     """Run experiment ``name`` (s1, s2, rw) and write ``out_dir/report.md``.
+
+    ``init`` and ``init_pcnbv`` (s2, rw): the S1 SSL-NBV and PC-NBV networks to start
+    from; each one not given is trained at the budget first.
 
     ``folds`` replaces the budget's folds (``fast``: fold 1 only): a rerun with more
     folds into the same ``out_dir`` keeps the folds already done and adds the others.
@@ -130,7 +134,10 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
     runner = {"s1": _s1, "s2": _s2, "rw": _rw}[name]
     execution = {"workers": workers, "backend": backend, "ray_address": ray_address}
     check_backend(backend)
-    sections = runner(scenario, b, out_dir, seed, execution, init)
+    starts = {m: Path(c) for m, c in (("sslnbv", init), ("pcnbv", init_pcnbv)) if c}
+    for method, ckpt in starts.items():
+        _check_start(method, ckpt)
+    sections = runner(scenario, b, out_dir, seed, execution, starts)
     return write_report(out_dir, scenario, budget, sections)
 
 
@@ -239,18 +246,35 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int,
     return {"efficiency": result, "efficiency_figure": figure}
 
 
-def _s1_checkpoints(out: Path, b: Budget, seed: int, init: Path | None,
+def _check_start(method: str, ckpt: Path) -> None:
+    """A start network given for ``method`` must be one of its: a PC-NBV row that is an
+    SSL-NBV network (or the reverse) would be reported under the wrong name."""
+    from sslnbv.learning.checkpoint import load_checkpoint, resolve_checkpoint
+
+    path = resolve_checkpoint(ckpt)
+    if not path.is_file():
+        raise FileNotFoundError(f"start checkpoint not found: {ckpt}")
+    trained = load_checkpoint(path).get("method")
+    if trained != method:
+        option = "--init" if method == "sslnbv" else "--init-pcnbv"
+        other = "--init-pcnbv" if method == "sslnbv" else "--init"
+        raise ValueError(f"{option} {ckpt} is a {trained} network, not {method}: give it "
+                         f"as {other}, or leave {option} out to train {method} first")
+
+
+def _s1_checkpoints(out: Path, b: Budget, seed: int, init: dict[str, Path],
                     all_plants: bool = False) -> dict[str, Path]:
-    """The S1 networks to start from: ``init`` for both, or S1 trained at this budget on
-    fold 1's training plants, or on all of T1-T10 (``all_plants``: RW, whose plants
+    """The S1 networks to start from: those of ``init``, the others trained at this budget
+    on fold 1's training plants, or on all of T1-T10 (``all_plants``: RW, whose plants
     RT1-RT3 are none of them)."""
-    if init is not None:
-        return {"sslnbv": init, "pcnbv": init}
+    missing = tuple(m for m in ("sslnbv", "pcnbv") if m not in init)
     s1 = replace(get_scenario("s1"), camera=b.camera) if b.camera else get_scenario("s1")
     if all_plants:  # one fold without test plants: every S1 plant trains
         s1 = replace(s1, folds=((),))
-    _train_pair(s1, b, out / "s1", 1, seed, ("sslnbv", "pcnbv"))
-    return {m: out / "s1" / "fold1" / m / "checkpoint.pt" for m in ("sslnbv", "pcnbv")}
+    if missing:
+        _train_pair(s1, b, out / "s1", 1, seed, missing)
+    return {m: init.get(m, out / "s1" / "fold1" / m / "checkpoint.pt")
+            for m in ("sslnbv", "pcnbv")}
 
 
 def _finetune(scenario, b, out, seed, execution, base: dict[str, Path],

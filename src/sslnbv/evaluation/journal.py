@@ -1,10 +1,13 @@
 """An evaluation's cycles kept as they finish: ``DIR/records.jsonl``.
 
 The first line is the job: everything that fixes the cycles' results (scenario, planner,
-label, seed, the checkpoints' checksums, ...). Then one finished :class:`CycleRecord` a
-line, in the order they finished. A rerun of the same job into the same folder reads
-them back and runs only the missing cycles; another job starts the file afresh. Floats
-are written with ``repr``, so a record read back equals the one written.
+label, seed, ...), and per fold what fixes that fold's (its test plants, its
+checkpoint's checksum). Then one finished :class:`CycleRecord` a line, in the order they
+finished. A rerun of the same job into the same folder reads them back and runs only the
+missing cycles, also when it runs more folds or fewer (a fold's episodes depend on its
+number alone, :func:`~sslnbv.evaluation.harness.plan_episodes`); a fold whose plants or
+checkpoint changed, or another job, starts afresh. Floats are written with ``repr``, so
+a record read back equals the one written.
 """
 
 from __future__ import annotations
@@ -44,19 +47,25 @@ class Journal:
         The evaluation's result folder.
     job : dict
         JSON-able description of the job; records of another job are discarded.
+    folds : dict
+        JSON-able description of each fold this run evaluates, by fold number; records of
+        a fold described otherwise are discarded, those of folds not in ``folds`` kept.
     """
 
-    def __init__(self, out_dir: Path, job: dict[str, Any]) -> None:
+    def __init__(self, out_dir: Path, job: dict[str, Any], folds: dict[int, Any]) -> None:
         self.path = Path(out_dir) / JOURNAL_NAME
         self.done: dict[Episode, CycleRecord] = {}
-        header = json.dumps({"job": job}, sort_keys=True)
-        if self.path.is_file():
-            lines = self.path.read_text().splitlines()
-            if lines and lines[0] == header:
-                for line in lines[1:]:
-                    record = _parse(line)
-                    if record is not None:
-                        self.done[record.episode] = record
+        job, folds = _plain(job), _plain({str(k): v for k, v in folds.items()})
+        kept: dict[str, Any] = {}
+        lines = self.path.read_text().splitlines() if self.path.is_file() else []
+        if lines and _header(lines[0]).get("job") == job:
+            kept = {k: v for k, v in _header(lines[0]).get("folds", {}).items()
+                    if folds.get(k, v) == v}  # unchanged, or not run this time
+            for line in lines[1:]:
+                record = _parse(line)
+                if record is not None and str(record.episode.fold) in kept:
+                    self.done[record.episode] = record
+        header = json.dumps({"job": job, "folds": {**kept, **folds}}, sort_keys=True)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.path, "w") as fh:  # rewritten whole: drops a torn last line
             fh.write(header + "\n")
@@ -67,6 +76,20 @@ class Journal:
         self.done[record.episode] = record
         with open(self.path, "a") as fh:
             fh.write(json.dumps(record_to_dict(record)) + "\n")
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as it reads back from JSON (tuples become lists)."""
+    return json.loads(json.dumps(value))
+
+
+def _header(line: str) -> dict[str, Any]:
+    """The job line, or nothing where it is not one."""
+    try:
+        header = json.loads(line)
+    except ValueError:
+        return {}
+    return header if isinstance(header, dict) else {}
 
 
 def _parse(line: str) -> CycleRecord | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from functools import partial
@@ -136,15 +137,27 @@ def provenance(scenario: Scenario, fold: int, plants: tuple[str, ...],
 
 
 def git_commit() -> str | None:
-    """The commit of the checkout this package runs from, where it is one."""
+    """The commit of the code this package runs from: its git checkout's HEAD, else the
+    one ``git archive`` stamped into the package (a copy of ``src`` outside git)."""
     import subprocess
 
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
                              cwd=Path(__file__).parent, timeout=5, check=True)
+        return out.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
+        return stamped_commit(Path(__file__).resolve().parents[1] / COMMIT_STAMP)
+
+
+COMMIT_STAMP = "COMMIT"
+"""File of the package that ``git archive`` fills with the commit (``export-subst`` in
+``.gitattributes``); in a checkout it holds the unexpanded placeholder."""
+
+
+def stamped_commit(path: Path) -> str | None:
+    """The commit in a stamp file, or None where it is missing or unexpanded."""
+    text = path.read_text().strip() if path.is_file() else ""
+    return text if re.fullmatch(r"[0-9a-f]{40}", text) else None
 
 
 def prepare_run_dir(out_dir: Path, resume: bool, overwrite: bool, n_candidates: int) -> None:
