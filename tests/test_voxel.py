@@ -221,15 +221,15 @@ def test_misses_clear_the_empty_pixels_and_far_points_are_not_surfaces() -> None
 # --------------------------------------------------------------------------- planner
 
 
-def fake_cycle(config: VoxelNBVConfig):
+def fake_cycle(config: VoxelNBVConfig, spacing_m: float = 0.004):
     camera = CameraIntrinsics(width_px=64, height_px=48, hfov_deg=60.0)
     front = look_at(np.array([-0.4, 0.0, 0.0]), np.zeros(3))  # the observed side
     back = look_at(np.array([0.4, 0.0, 0.0]), np.zeros(3))  # faces unseen space
     side = look_at(np.array([0.0, -0.4, 0.0]), np.zeros(3))
-    cycle = SimpleNamespace(candidates=[front, side, back], camera=camera,
+    cycle = SimpleNamespace(candidates=[front, side, back], camera=camera, delta_m=spacing_m,
                             workspace_bounds_m=(np.array(config.workspace_lo_m),
                                                 np.array(config.workspace_hi_m)))
-    obs = SimpleNamespace(view=0, pose=front, points=plane_cloud())
+    obs = SimpleNamespace(view=0, pose=front, points=plane_cloud(step_m=spacing_m))
     state = SimpleNamespace(observations=[obs], visited=np.array([True, False, False]))
     return cycle, state
 
@@ -244,6 +244,19 @@ def test_unseen_side_scores_higher_than_the_observed_one(backend: str) -> None:
     gains = planner.last_gains
     assert gains[2] > gains[0] and choice != 0
     assert planner.n_integrated == 1 and planner.grid.n_scans == 1
+
+
+@pytest.mark.parametrize("spacing_m", (0.004, 0.01))
+def test_the_grid_follows_the_clouds_resolution(spacing_m: float) -> None:
+    """No voxel size given: the grid's edge is the cycle's cloud resolution delta, and a
+    cloud as sparse as RW's (1 cm) still marks the side it saw as known."""
+    planner = VoxelNBVPlanner(backend="numba", **{k: v for k, v in SMALL.items()
+                                                  if k != "voxel_size_m"})
+    cycle, state = fake_cycle(planner.config, spacing_m)
+    planner.reset(cycle, np.random.default_rng(0))
+    state.visited[:] = False
+    assert planner.select(state) != 0 and planner.grid.voxel_size_m == spacing_m
+    assert planner.last_gains[2] > planner.last_gains[0]
 
 
 def test_planner_is_registered_skips_visited_and_integrates_once() -> None:
@@ -282,6 +295,8 @@ def test_config_rejects_inconsistent_values() -> None:
         VoxelNBVConfig(gain_region="plant")
     with pytest.raises(ValueError, match="updates_per_scan"):
         VoxelNBVConfig(updates_per_scan=0)
+    with pytest.raises(ValueError, match="positive voxel size"):
+        VoxelNBVConfig(voxel_size_m=0.0)
     with pytest.raises(TypeError):
         VoxelNBVPlanner(voxel_size=0.01)
     assert VoxelNBVConfig.classic("unobserved").prior == 0.5

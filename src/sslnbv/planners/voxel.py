@@ -27,6 +27,9 @@ if TYPE_CHECKING:
 
     from sslnbv.env.cycle import CycleState, ReconstructionCycle
 
+MISS_CELL_CLOUD_M = 0.003
+"""The point spacing ``VoxelNBVConfig.miss_cell_px`` is given for (the simulated cloud's)."""
+
 GAIN_KINDS: dict[str, int] = {
     "transmittance_entropy": kernels.GAIN_TRANSMITTANCE_ENTROPY,
     "occlusion_aware": kernels.GAIN_OCCLUSION_AWARE,
@@ -44,8 +47,11 @@ class VoxelNBVConfig:
     ``ig_prediction_voxel_s``).
     """
 
-    voxel_size_m: float = 0.003
-    """Voxel edge; the cloud resolution of section 2.1.3."""
+    voxel_size_m: float | None = None
+    """Voxel edge; None: the cycle's cloud resolution (delta of Eq. 2, the VoxelGrid edge of
+    section 2.1.3: 3 mm simulated, 1 cm on RW). A finer grid than the cloud leaves the
+    voxels between its points unknown however often they are seen, so a seen side scores
+    like an unseen one."""
     workspace_lo_m: tuple[float, float, float] = (-0.35, -0.35, -0.02)
     """Low corner of the grid, used when the cycle gives no ``workspace_bounds_m``."""
     workspace_hi_m: tuple[float, float, float] = (0.35, 0.35, 0.70)
@@ -80,7 +86,9 @@ class VoxelNBVConfig:
     integrate_misses: bool = True
     """Clear space along the pixels of an observation that returned no point."""
     miss_cell_px: int = 8
-    """Pixel blocks without any point count as empty (coarse, so no ray slips through)."""
+    """Pixel blocks without any point count as empty (coarse, so no ray slips through),
+    for a 3 mm cloud; a sparser cloud's blocks grow with its point spacing
+    (:meth:`for_cloud`: 27 px for RW's 1 cm)."""
     miss_ray_stride_px: int = 2
     """Pixel spacing of the free rays cast through empty blocks (2 px ~ 3 mm at 0.6 m)."""
     backend: str = "auto"
@@ -96,8 +104,10 @@ class VoxelNBVConfig:
                              f"{self.surface_margin_voxels}")
         if self.backend not in ("auto", "numba", "torch"):
             raise ValueError(f"backend must be auto, numba or torch, got {self.backend!r}")
-        if not 0.0 < self.prior < 1.0 or self.voxel_size_m <= 0.0:
-            raise ValueError("need 0 < prior < 1 and a positive voxel size")
+        if not 0.0 < self.prior < 1.0 or (self.voxel_size_m is not None
+                                          and self.voxel_size_m <= 0.0):
+            raise ValueError("need 0 < prior < 1 and a positive voxel size (or None: the "
+                             "cloud's resolution)")
         lo, hi = self.clamp_log_odds
         if not lo < _logit(self.prior) < hi:
             raise ValueError(f"the prior's log-odds {_logit(self.prior):.3f} must lie inside "
@@ -116,6 +126,14 @@ class VoxelNBVConfig:
     def classic(cls, gain: str = "occlusion_aware", **overrides: Any) -> VoxelNBVConfig:
         """Preset for the classic gains (Isler et al. 2016): prior 0.5."""
         return cls(gain=gain, prior=0.5, **overrides)
+
+    def for_cloud(self, resolution_m: float) -> VoxelNBVConfig:
+        """This config for clouds of point spacing ``resolution_m`` (a cycle's delta): the
+        voxel edge where none is set, and miss blocks wide enough that no free ray slips
+        between the points of a surface."""
+        cell = max(1, round(self.miss_cell_px * resolution_m / MISS_CELL_CLOUD_M))
+        return dataclasses.replace(self, voxel_size_m=self.voxel_size_m or resolution_m,
+                                   miss_cell_px=cell)
 
     @property
     def sample_depths_m(self) -> np.ndarray:
@@ -225,8 +243,9 @@ def _miss_endpoints(points_m: np.ndarray, pose: Pose, camera: CameraIntrinsics,
                     config: VoxelNBVConfig) -> np.ndarray:
     """(k, 3) far-range ends of free rays through the pixel blocks that hold no point.
 
-    Emptiness is judged on coarse blocks (``miss_cell_px``: a 3 mm cloud fills every block
-    a surface covers, so no miss ray slips through a leaf and clears the space behind it);
+    Emptiness is judged on coarse blocks (``miss_cell_px``, grown with the cloud's point
+    spacing by :meth:`VoxelNBVConfig.for_cloud`: the cloud fills every block a surface
+    covers, so no miss ray slips through a leaf and clears the space behind it);
     inside empty blocks rays are cast every ``miss_ray_stride_px`` pixels, dense enough
     to clear every voxel near the plant.
     """
@@ -348,8 +367,9 @@ class VoxelNBVPlanner(Planner):
         bounds = cycle.workspace_bounds_m
         lo, hi = bounds if bounds is not None else (self.config.workspace_lo_m,
                                                     self.config.workspace_hi_m)
+        self.cycle_config = self.config.for_cloud(cycle.delta_m)
         self.grid = OccupancyGrid.empty(np.asarray(lo), np.asarray(hi),
-                                        self.config.voxel_size_m, self.config.prior)
+                                        self.cycle_config.voxel_size_m, self.config.prior)
         self.n_integrated = 0
         self.ray_origins_m, self.ray_directions = candidate_rays(
             list(cycle.candidates), cycle.camera, self.config)
@@ -358,8 +378,8 @@ class VoxelNBVPlanner(Planner):
         """Add the observations of ``state`` that are not in the map yet."""
         camera = self.cycle.camera
         for obs in state.observations[self.n_integrated:]:
-            endpoints, hit = scan_rays(obs.points, obs.pose, camera, self.config)
-            self.grid.integrate(obs.pose.position_m, endpoints, hit, self.config)
+            endpoints, hit = scan_rays(obs.points, obs.pose, camera, self.cycle_config)
+            self.grid.integrate(obs.pose.position_m, endpoints, hit, self.cycle_config)
         self.n_integrated = len(state.observations)
 
     def select(self, state: CycleState) -> int:
@@ -369,18 +389,18 @@ class VoxelNBVPlanner(Planner):
             raise ValueError("every candidate has been visited")
         gains = np.full(len(self.ray_origins_m), np.nan)
         gains[todo] = candidate_gains(self.grid, self.ray_origins_m[todo],
-                                      self.ray_directions[todo], self.config, self.backend,
+                                      self.ray_directions[todo], self.cycle_config, self.backend,
                                       self.device)
         return self.choose(state, gains)
 
 
 VARIANTS: dict[str, VoxelNBVConfig] = {
-    "voxel-grid": VoxelNBVConfig(gain_region="grid"),
+    "voxel-grid": VoxelNBVConfig(gain_region="grid", voxel_size_m=0.003),
     "voxel-occlusion": VoxelNBVConfig.classic("occlusion_aware"),
     "voxel-unobserved": VoxelNBVConfig.classic("unobserved"),
 }
 """Planner names of other Voxel-NBV gains (CLI ``--planner``): ``voxel-grid`` is the
-authors' gain over the whole workspace, the others are the classic gains of Isler et al.
-(2016) on the same surface region as ``voxel``."""
+authors' gain over the whole workspace on their 3 mm grid whatever the cloud, the others
+are the classic gains of Isler et al. (2016) on the same surface region as ``voxel``."""
 for _name, _config in VARIANTS.items():
     register_planner(_name)(partial(VoxelNBVPlanner, _config))
