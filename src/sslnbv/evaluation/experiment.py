@@ -249,12 +249,9 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int,
 def _check_start(method: str, ckpt: Path) -> None:
     """A start network given for ``method`` must be one of its: a PC-NBV row that is an
     SSL-NBV network (or the reverse) would be reported under the wrong name."""
-    from sslnbv.learning.checkpoint import load_checkpoint, resolve_checkpoint
+    from sslnbv.learning.checkpoint import load_checkpoint
 
-    path = resolve_checkpoint(ckpt)
-    if not path.is_file():
-        raise FileNotFoundError(f"start checkpoint not found: {ckpt}")
-    trained = load_checkpoint(path).get("method")
+    trained = load_checkpoint(ckpt)["method"]  # a clear error where there is none
     if trained != method:
         option = "--init" if method == "sslnbv" else "--init-pcnbv"
         other = "--init-pcnbv" if method == "sslnbv" else "--init"

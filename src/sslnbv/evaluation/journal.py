@@ -58,8 +58,9 @@ class Journal:
         job, folds = _plain(job), _plain({str(k): v for k, v in folds.items()})
         kept: dict[str, Any] = {}
         lines = self.path.read_text().splitlines() if self.path.is_file() else []
-        if lines and _header(lines[0]).get("job") == job:
-            kept = {k: v for k, v in _header(lines[0]).get("folds", {}).items()
+        previous = _header(lines[0]) if lines else {}
+        if previous.get("job") == job:
+            kept = {k: v for k, v in previous.get("folds", {}).items()
                     if folds.get(k, v) == v}  # unchanged, or not run this time
             for line in lines[1:]:
                 record = _parse(line)
