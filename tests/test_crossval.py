@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 
 from sslnbv.evaluation import harness
+from sslnbv.evaluation.backends import LocalBackend
 from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
 from sslnbv.evaluation.harness import read_runs_csv
 
@@ -22,6 +24,14 @@ def test_two_workers_give_the_cycles_of_one(tmp_path, small_s1, monkeypatch):
     one, two = (read_runs_csv(tmp_path / w / "runs.csv") for w in ("1", "2"))
     assert len(one) == 4 and one == two
     assert len({tuple(c) for c in one.values()}) > 1  # different cycles, not one repeated
+
+
+def test_the_local_backend_runs_an_experiments_folds_in_their_own_processes():
+    # an experiment's training runs, one call per fold, side by side; results in call order
+    assert LocalBackend(2).map(pow, [(2, 3), (3, 2), (2, 10)]) == [8, 9, 1024]
+    pids = LocalBackend(2).map(os.getpid, [(), ()])
+    assert os.getpid() not in pids
+    assert LocalBackend(1).map(os.getpid, [(), ()]) == [os.getpid()] * 2  # one: here
 
 
 def test_a_rerun_runs_only_the_cycles_not_kept(tmp_path, small_s1):

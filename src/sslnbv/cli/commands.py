@@ -488,7 +488,9 @@ def experiment(
     budget: str = typer.Option("fast", help="tiny (minutes), fast (hours on a CPU) or paper."),
     out: Path = typer.Option(..., help="Experiment directory; ends in report.md."),
     seed: int = typer.Option(0, help="Seed of training and of the evaluation episodes."),
-    workers: int = typer.Option(0, help="Evaluation worker processes (0: all cores)."),
+    workers: int = typer.Option(0, help="Worker processes: the evaluations' "
+                                "cycles, and the folds' training runs side by side "
+                                "(0: all cores)."),
     init: Path | None = typer.Option(None, help="s2/rw: the S1 SSL-NBV checkpoint to "
                                     "fine-tune (default: train it first at this budget)."),
     init_pcnbv: Path | None = typer.Option(None, help="s2/rw: the S1 PC-NBV checkpoint "

@@ -8,11 +8,14 @@ records; only the order in which they finish differs.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from multiprocessing import get_context
 from typing import Any, Protocol
 
-from sslnbv.evaluation.harness import CycleRecord, EpisodeBatch, run_batches
+from sslnbv.evaluation.harness import CycleRecord, EpisodeBatch, one_thread, run_batches
 from sslnbv.ray_support import check_backend
 
 Done = Callable[[int, CycleRecord], None]
@@ -34,7 +37,8 @@ class Backend(Protocol):
 
 @dataclass(frozen=True)
 class LocalBackend:
-    """Every batch over one pool of ``workers`` processes (:func:`run_batches`)."""
+    """Every batch over one pool of ``workers`` processes (:func:`run_batches`); the calls
+    of :meth:`map` (an experiment's training runs, one per fold) over as many."""
 
     workers: int | None = None
     """Worker processes (default: all cores)."""
@@ -43,7 +47,17 @@ class LocalBackend:
         run_batches(batches, self.workers, done)
 
     def map(self, fn: Callable[..., Any], calls: list[tuple]) -> list[Any]:
-        return [fn(*args) for args in calls]
+        """Each call in its own process, at most ``workers`` at once, one thread each;
+        in this process where one worker (or one call) is all there is."""
+        workers = min(self.workers or os.cpu_count() or 1, len(calls))
+        if workers <= 1:
+            return [fn(*args) for args in calls]
+        with ProcessPoolExecutor(workers, get_context("spawn"), one_thread) as ex:
+            return list(ex.map(_call, [fn] * len(calls), calls))
+
+
+def _call(fn: Callable[..., Any], args: tuple) -> Any:
+    return fn(*args)
 
 
 def get_backend(name: str = "local", workers: int | None = None,

@@ -113,10 +113,11 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
     folds into the same ``out_dir`` keeps the folds already done and adds the others.
 
     ``scenario`` replaces the named scenario's world (its plants and folds, say) while
-    keeping the experiment's protocol. The evaluations run on ``backend`` (``workers``
-    processes here, or Ray tasks on the cluster at ``ray_address``:
-    :class:`~sslnbv.evaluation.crossval.EvalConfig`). A rerun into ``out_dir`` resumes:
-    finished training runs and cycles are kept, unless ``force`` (:attr:`Budget.redo`).
+    keeping the experiment's protocol. The evaluations and the folds' training runs run
+    on ``backend`` (``workers`` processes here, or Ray tasks on the cluster at
+    ``ray_address``: :class:`~sslnbv.evaluation.crossval.EvalConfig`). A rerun into
+    ``out_dir`` resumes: finished training runs and cycles are kept, unless ``force``
+    (:attr:`Budget.redo`).
     """
     if budget not in BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; choose one of {', '.join(BUDGETS)}")

@@ -192,18 +192,24 @@ _WORKER: list[tuple[CycleFactory, str, dict, StopRule | None]] = []
 _PLANNERS: dict[int, Planner] = {}  # a worker's planner of each batch, built on first use
 
 
-def _init_worker(specs: list[tuple[CycleFactory, str, PlannerFactory, dict, StopRule | None]]
-                 ) -> None:
-    """Each planner comes pickled by reference, so a planner registered at run time (by a
-    script or a test module) is registered in the worker too."""
-    global _WORKER
-    os.environ["OMP_NUM_THREADS"] = "1"  # workers already use every core: k-d tree queries
+def one_thread() -> None:
+    """This process computes on one thread: its pool's workers already use every core
+    (k-d tree queries and torch alike)."""
+    os.environ["OMP_NUM_THREADS"] = "1"
     try:
         import torch
 
         torch.set_num_threads(1)
     except ImportError:
         pass
+
+
+def _init_worker(specs: list[tuple[CycleFactory, str, PlannerFactory, dict, StopRule | None]]
+                 ) -> None:
+    """Each planner comes pickled by reference, so a planner registered at run time (by a
+    script or a test module) is registered in the worker too."""
+    global _WORKER
+    one_thread()
     for _, name, planner, _, _ in specs:
         register_planner(name)(planner)
     _WORKER = [(factory, name, kwargs, stop) for factory, name, _, kwargs, stop in specs]
