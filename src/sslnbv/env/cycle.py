@@ -180,7 +180,7 @@ class ReconstructionCycle:
         self._clouds: dict[int, np.ndarray] = {}
         self._fresh: list[np.ndarray] = []  # P^n of each view in order: P^a = their union
         self._fresh_trees: dict[int, cKDTree] = {}
-        self._segments: dict[int, np.ndarray] = {}
+        self._segments: dict[int, np.ndarray | None] = {}
 
     def travel_m(self, view: int) -> float:
         """Path length from the current view to ``view`` (0.0 before the start view)."""

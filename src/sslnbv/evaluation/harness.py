@@ -224,7 +224,7 @@ def _run_in_worker(task: tuple[int, Episode]) -> CycleRecord:
 
 
 def run_batches(batches: list[EpisodeBatch], workers: int | None = None,
-                done: Callable[[int, CycleRecord], None] | None = None
+                done: Callable[[int, CycleRecord], object] | None = None
                 ) -> list[list[CycleRecord]]:
     """Every episode of every batch over one pool of ``workers`` processes (default: all
     cores), ``done(batch index, record)`` after each. Each batch's records come back in
