@@ -265,3 +265,38 @@ def test_the_traceback_goes_to_the_log_and_debug_shows_it(tmp_path, monkeypatch)
     assert "Traceback" in error_log_path().read_text()
     code, out = invoke("--debug", "scan", "--plant", "T99", "--views", "0")
     assert code == 2 and "Traceback" in out and "unknown plant" in out.splitlines()[-1]
+
+
+# -- a shipped network put into a run directory stands as a finished stage ----------------
+@pytest.fixture
+def shipped_run(tiny_run, tmp_path):
+    """A run directory holding only an exported (weights-only) copy of ``tiny_run``."""
+    from sslnbv.learning.pretrained import export_network
+
+    card = {"network": "tiny", "test_plants": [], "test_result": {}}
+    run = tmp_path / "shipped"
+    run.mkdir()
+    export_network(tiny_run / "checkpoint.pt", "checkpoint", card, out_dir=run)
+    return run
+
+
+def test_a_weights_only_network_of_the_asked_run_is_kept_as_finished(shipped_run):
+    before = (shipped_run / "checkpoint.pt").read_bytes()
+    code, out = invoke(*TRAIN, "--out", shipped_run, "--resume")
+    assert code == 0, out
+    assert (shipped_run / "checkpoint.pt").read_bytes() == before  # nothing trained
+    assert not (shipped_run / "metrics.csv").exists()
+
+
+@pytest.mark.parametrize(("change", "needles"), [
+    (("--iterations", "3"), ("weights only", "trained 2 of the 3", "--init")),
+    (("--iterations", "2", "--label", "count"),
+     ("sslnbv (label 'share', plants toy)", "not the sslnbv (label 'count'")),
+    (("--iterations", "2", "--plants", "T1"), ("plants toy)", "plants T1)")),
+])
+def test_a_weights_only_network_of_another_run_is_refused(shipped_run, change, needles):
+    args = [a for a in TRAIN if a not in ("--iterations", "2")]
+    if "--plants" in change:
+        args = [a for a in args if a not in ("--plants", "toy")]
+    code, out = invoke(*args, *change, "--out", shipped_run, "--resume")
+    assert_one_line_error(code, out, *needles)

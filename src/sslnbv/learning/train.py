@@ -84,6 +84,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
                               parse_settings(SSLConfig, settings))
         total, trainer = ssl.iterations, (partial(train_sslnbv, ssl) if actors is None
                                           else partial(train_actors, ssl, actors))
+        target, trained_label = total, ssl.label
         cycle_label, net_precision = ssl.label, ssl.network.precision
     else:
         if actors is not None:
@@ -96,11 +97,17 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
             off = apply_overrides(off, {"epochs": max(1, math.ceil(
                 iterations * off.batch_size / off.n_samples))})
         total, trainer = off.epochs, partial(train_pcnbv, off)
+        # optimiser updates: a last partial batch is dropped (offline.train_epoch)
+        target = off.epochs * (off.n_samples // min(off.batch_size, off.n_samples))
+        trained_label = off.label
         cycle_label = "share" if off.label == "coverage" else off.label
         net_precision = off.network.precision
     if net_precision == "bf16" and not bf16_is_fast(pick_device()):
         log.warning("bf16 on this %s is emulated, the same arithmetic about ten times "
                     "slower: train with --precision auto (fp32 here)", pick_device().type)
+    asked = (method, trained_label, sorted(plant_label(p) for p in train_plants))
+    if resume and (finished := _weights_only_run(Path(out_dir), asked, target)):
+        return _summary(method, scenario, fold, preset, train_plants, finished, t0)
     factory = CycleFactory(scenario, train_plants, dataset=dataset, units=units,
                            label=cycle_label, sensor=sensor)
     with held_directory(out_dir):
@@ -115,6 +122,11 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
             path = trainer(factory, out_dir, seed, init_checkpoint=init, resume=resume,
                            progress=progress, provenance=provenance(scenario, fold, train_plants,
                                                                 init))
+    return _summary(method, scenario, fold, preset, train_plants, path, t0)
+
+
+def _summary(method: str, scenario: Scenario, fold: int, preset: str,
+             train_plants: Sequence[str], path: Path, t0: float) -> dict:
     ckpt = load_checkpoint(path)
     return {"method": method, "scenario": scenario.name, "fold": fold, "preset": preset,
             "plants": list(train_plants), "label": ckpt["train_config"].get("label"),
@@ -122,6 +134,31 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
             "annotations": int(ckpt.get("annotations", 0)), "checkpoint": str(path),
             # the run's own clock (it survives resumes), else this call's
             "wall_time_s": round(float(ckpt.get("wall_time_s", time.perf_counter() - t0)), 2)}
+
+
+def _weights_only_run(out_dir: Path, asked: tuple, target: int) -> Path | None:
+    """The run directory's checkpoint where it holds a network's weights only (a shipped
+    network, :func:`~sslnbv.learning.pretrained.export_network`, put there as a finished
+    stage) trained as ``asked`` (method, label, plants) to ``target`` updates; None where
+    it is a resumable run.
+    A shorter one cannot be resumed: its optimiser and replay buffer are gone."""
+    path = out_dir / CHECKPOINT_NAME
+    ckpt = load_checkpoint(path) if path.is_file() else {}
+    if not ckpt or ckpt["optimizer"]:
+        return None
+    trained = (ckpt["method"], ckpt["train_config"].get("label"),
+               sorted(ckpt.get("provenance", {}).get("plants") or []))
+    if trained != asked:
+        def run(m: str, label: str, plants: list[str]) -> str:
+            return f"{m} (label {label!r}, plants {','.join(plants) or 'unrecorded'})"
+
+        raise ValueError(f"{path} holds {run(*trained)}, not the {run(*asked)} this run "
+                         f"trains: remove it, or put the stage's own network there")
+    if ckpt["iteration"] < target:
+        raise ValueError(f"{path} holds a network's weights only (no optimiser or replay "
+                         f"buffer), trained {ckpt['iteration']} of the {target} updates "
+                         f"asked for: it cannot be resumed; train on from it with --init")
+    return path
 
 
 def provenance(scenario: Scenario, fold: int, plants: tuple[str, ...],
