@@ -347,8 +347,8 @@ def dense_edgeconv(centre: torch.Tensor, idx: torch.Tensor, edge_w: torch.Tensor
     batch_stats = bool(bns) and bns[0].training  # a block's layers share one mode
     if bns:
         gamma, beta = torch.stack([bn.weight for bn in bns]), torch.stack([bn.bias for bn in bns])
-        mean = torch.stack([bn.running_mean for bn in bns])
-        var = torch.stack([bn.running_var for bn in bns])
+        stats = [_running_stats(bn) for bn in bns]
+        mean, var = torch.stack([m for m, _, _ in stats]), torch.stack([v for _, v, _ in stats])
     else:
         gamma = beta = mean = var = centre.new_empty(0, g)
     out, batch_mean, batch_var = DenseEdgeConvFunction.apply(
@@ -364,7 +364,16 @@ def dense_edgeconv(centre: torch.Tensor, idx: torch.Tensor, edge_w: torch.Tensor
 def _update_running_stats(bn: nn.BatchNorm1d, mean: torch.Tensor, var: torch.Tensor) -> None:
     """``bn``'s running statistics after a training batch of ``mean`` and unbiased ``var``,
     as ``nn.BatchNorm1d`` updates them; ``momentum=None`` is the cumulative average."""
-    bn.num_batches_tracked.add_(1)
-    factor = 1.0 / float(bn.num_batches_tracked) if bn.momentum is None else bn.momentum
-    bn.running_mean.mul_(1 - factor).add_(mean, alpha=factor)
-    bn.running_var.mul_(1 - factor).add_(var, alpha=factor)
+    running_mean, running_var, n_batches = _running_stats(bn)
+    n_batches.add_(1)
+    factor = 1.0 / float(n_batches) if bn.momentum is None else bn.momentum
+    running_mean.mul_(1 - factor).add_(mean, alpha=factor)
+    running_var.mul_(1 - factor).add_(var, alpha=factor)
+
+
+def _running_stats(bn: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``bn``'s running mean, variance and batch count (the network's layers track them)."""
+    if bn.running_mean is None or bn.running_var is None or bn.num_batches_tracked is None:
+        raise ValueError("a BatchNorm layer without running statistics "
+                         "(track_running_stats=False): the fused EdgeConv needs them")
+    return bn.running_mean, bn.running_var, bn.num_batches_tracked

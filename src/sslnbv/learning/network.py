@@ -232,7 +232,8 @@ class DenseEdgeConv(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x : (B, N, C) -> (B, N, C + layers * growth): :meth:`forward_fused` for fp32
         parameters on the CPU (its kernels' only case), :meth:`forward_eager` elsewhere."""
-        fused = x.device.type == "cpu" and self.convs[0].linear.weight.dtype == torch.float32
+        weight = cast(_LinearBlock, self.convs[0]).linear.weight
+        fused = x.device.type == "cpu" and weight.dtype == torch.float32
         return self.forward_fused(x) if fused else self.forward_eager(x)
 
     def forward_eager(self, x: torch.Tensor) -> torch.Tensor:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from functools import partial
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -368,8 +368,9 @@ class VoxelNBVPlanner(Planner):
         lo, hi = bounds if bounds is not None else (self.config.workspace_lo_m,
                                                     self.config.workspace_hi_m)
         self.cycle_config = self.config.for_cloud(cycle.delta_m)
-        self.grid = OccupancyGrid.empty(np.asarray(lo), np.asarray(hi),
-                                        self.cycle_config.voxel_size_m, self.config.prior)
+        self.grid = OccupancyGrid.empty(np.asarray(lo), np.asarray(hi),  # for_cloud set it:
+                                        cast(float, self.cycle_config.voxel_size_m),
+                                        self.config.prior)
         self.n_integrated = 0
         self.ray_origins_m, self.ray_directions = candidate_rays(
             list(cycle.candidates), cycle.camera, self.config)
