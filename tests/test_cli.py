@@ -121,6 +121,7 @@ def test_train_with_two_actors_in_turn(tmp_path, toy_objs):
 
 def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
     from sslnbv.evaluation.experiment import run_experiment
+    from sslnbv.learning.train import offline_annotations
 
     world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                     plants=tuple(toy_objs), folds=((toy_objs[0],),))
@@ -142,6 +143,9 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
         assert (tmp_path / name).is_file()
     # Fig. 8: the network kept at A_ssl = 2 % of A_off = F x M (tiny: F = 24, M = 33)
     a_ssl = round(0.02 * 24 * 33)
+    # known before PC-NBV trains, so SSL-NBV trains beside it, not after it
+    assert offline_annotations(world, "tiny", 24) == load_checkpoint(
+        tmp_path / "fold1" / "pcnbv" / "checkpoint.pt")["annotations"] == 24 * 33
     assert (tmp_path / "fold1" / "sslnbv" / f"checkpoint-{a_ssl}.pt").is_file()
     assert f"| 0.020 | {a_ssl} |" in text and "training stops" in text
 

@@ -489,7 +489,7 @@ def experiment(
     out: Path = typer.Option(..., help="Experiment directory; ends in report.md."),
     seed: int = typer.Option(0, help="Seed of training and of the evaluation episodes."),
     workers: int = typer.Option(0, help="Worker processes: the evaluations' "
-                                "cycles, and the folds' training runs side by side "
+                                "cycles, and the training runs (a method on a fold) side by side "
                                 "(0: all cores)."),
     init: Path | None = typer.Option(None, help="s2/rw: the S1 SSL-NBV checkpoint to "
                                     "fine-tune (default: train it first at this budget)."),

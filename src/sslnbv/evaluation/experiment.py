@@ -8,8 +8,9 @@
   networks pre-trained on all of S1's T1-T10 fine-tuned on it and every planner replayed
   on it (Q4, Fig. 10, Fig. 11).
 
-On ``backend="ray"`` each fold's training is a Ray task, and then every planner's cycles
-are (:mod:`~sslnbv.evaluation.ray_backend`).
+Each training run (a method on a fold) is one task of the backend, side by side (on
+``backend="ray"`` a Ray task), and then every planner's cycles are
+(:mod:`~sslnbv.evaluation.ray_backend`).
 
 Every report pairs each planner with SSL-NBV on the same cycles (AUC and R(final):
 difference, 95 % CI, two-sided paired t-test), and runs Voxel-NBV both as the authors did
@@ -47,7 +48,7 @@ from sslnbv.evaluation.efficiency import (
 from sslnbv.evaluation.figures import plot_recon_curves
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME
-from sslnbv.learning.train import train_method
+from sslnbv.learning.train import offline_annotations, train_method
 from sslnbv.ray_support import check_backend
 from sslnbv.world.scenarios import Scenario, get_scenario
 
@@ -157,24 +158,26 @@ def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int,
                         samples=b.pcnbv_samples if method == "pcnbv" else None)
 
 
-def _train_fold(scenario: Scenario, b: Budget, dirs: dict[str, Path], fold: int, seed: int,
-                init: dict[str, Path] | None = None, dataset: Path | None = None) -> dict:
-    """Each method of ``dirs`` into its directory, PC-NBV first: its A_off = F x M sets
-    where SSL-NBV keeps its network (Figs. 8 / 11)."""
-    runs: dict[str, dict] = {}
-    for m in sorted(dirs, key=lambda name: name != "pcnbv"):
-        a_off = runs.get("pcnbv", {}).get("annotations")
-        keep = snapshot_iterations(a_off) if m == "sslnbv" and a_off else ()
-        runs[m] = _train(m, scenario, b, dirs[m], fold, seed, (init or {}).get(m), dataset,
-                         keep)
-    return runs
+def _train_runs(scenario: Scenario, b: Budget, execution: dict[str, Any],
+                runs: dict[tuple[int, str], Path], seed: int,
+                init: dict[str, Path] | None = None,
+                dataset: Path | None = None) -> dict[int, dict[str, dict]]:
+    """Each (fold, method) of ``runs`` trained into its directory, each run one task of the
+    backend, side by side. SSL-NBV keeps its network at the Figs. 8 / 11 ratios of
+    PC-NBV's A_off, known before PC-NBV trains; returns fold -> method -> summary."""
+    keep = snapshot_iterations(offline_annotations(scenario, b.preset, b.pcnbv_samples))
+    calls = [(m, scenario, b, d, k, seed, (init or {}).get(m), dataset,
+              keep if m == "sslnbv" else ()) for (k, m), d in runs.items()]
+    trained: dict[int, dict[str, dict]] = {}
+    for (k, m), summary in zip(runs, _backend(execution).map(_train, calls), strict=True):
+        trained.setdefault(k, {})[m] = summary
+    return trained
 
 
-def _train_pair(scenario: Scenario, b: Budget, out: Path, fold: int, seed: int,
-                methods: tuple[str, ...] | None = None) -> dict:
-    """``methods`` (default the budget's) on ``fold``, each into ``out/fold<k>/<name>``."""
-    return _train_fold(scenario, b, {m: out / f"fold{fold}" / _dir_name(m)
-                                     for m in methods or b.methods}, fold, seed)
+def _fold_runs(out: Path, folds: tuple[int, ...], methods: tuple[str, ...],
+               suffix: str = "") -> dict[tuple[int, str], Path]:
+    """Each method on each fold into ``out/fold<k>/<name><suffix>``."""
+    return {(k, m): out / f"fold{k}" / f"{_dir_name(m)}{suffix}" for k in folds for m in methods}
 
 
 def _dir_name(method: str) -> str:
@@ -209,9 +212,8 @@ def _folds(scenario: Scenario, b: Budget) -> tuple[int, ...]:
 
 
 def _s1(scenario, b, out, seed, execution, init) -> dict:
-    folds = _folds(scenario, b)
-    trained = dict(zip(folds, _backend(execution).map(
-        _train_pair, [(scenario, b, out, k, seed) for k in folds]), strict=True))
+    trained = _train_runs(scenario, b, execution, _fold_runs(out, _folds(scenario, b), b.methods),
+                          seed)
     tmpl = {m: out / "fold{fold}" / _dir_name(m) / "checkpoint.pt" for m in b.methods}
     summaries = _evaluate_all(scenario, b, out, seed, execution, tmpl)
     learning_curve(out, _folds(scenario, b)[0], out / "learning_curve.png")
@@ -260,8 +262,8 @@ def _check_start(method: str, ckpt: Path) -> None:
                          f"as {other}, or leave {option} out to train {method} first")
 
 
-def _s1_checkpoints(out: Path, b: Budget, seed: int, init: dict[str, Path],
-                    all_plants: bool = False) -> dict[str, Path]:
+def _s1_checkpoints(out: Path, b: Budget, seed: int, execution: dict[str, Any],
+                    init: dict[str, Path], all_plants: bool = False) -> dict[str, Path]:
     """The S1 networks to start from: those of ``init``, the others trained at this budget
     on fold 1's training plants, or on all of T1-T10 (``all_plants``: RW, whose plants
     RT1-RT3 are none of them)."""
@@ -270,26 +272,24 @@ def _s1_checkpoints(out: Path, b: Budget, seed: int, init: dict[str, Path],
     if all_plants:  # one fold without test plants: every S1 plant trains
         s1 = replace(s1, folds=((),))
     if missing:
-        _train_pair(s1, b, out / "s1", 1, seed, missing)
+        _train_runs(s1, b, execution, _fold_runs(out / "s1", (1,), missing), seed)
     return {m: init.get(m, out / "s1" / "fold1" / m / "checkpoint.pt")
             for m in ("sslnbv", "pcnbv")}
 
 
 def _finetune(scenario, b, out, seed, execution, base: dict[str, Path],
               methods: tuple[str, ...], dataset=None) -> dict:
-    folds = _folds(scenario, b)
-    calls = [(scenario, b, {m: out / f"fold{k}" / f"{m}-finetuned" for m in methods}, k, seed,
-              base, dataset) for k in folds]
-    return dict(zip(folds, _backend(execution).map(_train_fold, calls), strict=True))
+    runs = _fold_runs(out, _folds(scenario, b), methods, "-finetuned")
+    return _train_runs(scenario, b, execution, runs, seed, base, dataset)
 
 
 def _backend(execution: dict[str, Any]) -> Backend:
-    """The backend of ``execution``: each fold's training runs one of its tasks."""
+    """The backend of ``execution``: each training run is one of its tasks."""
     return get_backend(execution["backend"], execution["workers"], execution["ray_address"])
 
 
 def _s2(scenario, b, out, seed, execution, init) -> dict:
-    base = _s1_checkpoints(out, b, seed, init)
+    base = _s1_checkpoints(out, b, seed, execution, init)
     # Fig. 9: only SSL-NBV adapts online; PC-NBV would need S2's ground truth.
     trained = _finetune(scenario, b, out, seed, execution, base, ("sslnbv",))
     learned = {"sslnbv:s1-only": base["sslnbv"], "pcnbv:s1-only": base["pcnbv"],
@@ -309,7 +309,7 @@ def _rw(scenario, b, out, seed, execution, init) -> dict:
         sources = {(p, pl.label()): factory.source(p, pl, rng)
                    for p in scenario.plants for pl in scenario.placements()}
         collect_dataset(dataset, scenario, sources)
-    base = _s1_checkpoints(out, b, seed, init, all_plants=True)
+    base = _s1_checkpoints(out, b, seed, execution, init, all_plants=True)
     trained = _finetune(scenario, b, out, seed, execution, base, ("sslnbv", "pcnbv"),
                         dataset)
     learned = {m: out / "fold{fold}" / f"{m}-finetuned" / "checkpoint.pt"

@@ -74,7 +74,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
         overrides["label"] = label
     if precision is not None:
         overrides["network"] = {"precision": precision}
-    key = scenario.name.upper() if scenario.name.upper() in ("S1", "S2", "RW") else None
+    key = _scenario_key(scenario)
     t0 = time.perf_counter()
     trainer: Callable[..., Path]  # the trainer with its config bound
     if method == "sslnbv":
@@ -123,6 +123,21 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
                            progress=progress, provenance=provenance(scenario, fold, train_plants,
                                                                 init))
     return _summary(method, scenario, fold, preset, train_plants, path, t0)
+
+
+def offline_annotations(scenario: Scenario, preset: str = "paper",
+                        samples: int | None = None) -> int:
+    """A_off = F x M (section 2.3.2): the ground-truth labels PC-NBV collects on
+    ``scenario`` at ``preset`` (``samples``: F), known before it trains."""
+    if samples is None:
+        samples = offline_config(preset, _scenario_key(scenario)).n_samples
+    return samples * scenario.n_candidates
+
+
+def _scenario_key(scenario: Scenario) -> str | None:
+    """The paper's scenario whose config values apply, if ``scenario`` is one."""
+    key = scenario.name.upper()
+    return key if key in ("S1", "S2", "RW") else None
 
 
 def _summary(method: str, scenario: Scenario, fold: int, preset: str,
