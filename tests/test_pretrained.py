@@ -43,7 +43,9 @@ def test_card_matches_weights(name):
     averaged = [s["iteration"] for s in ckpt["provenance"].get("averaged_from", [])]
     assert card.get("averaged_from", []) == averaged
     scenario = get_scenario(card["scenario"])
-    assert set(card["training_plants"]) == set(scenario.training_plants(card["fold"]))
+    # a fold's training plants, or all of them (RW's start networks, tested on RT1-RT3)
+    assert set(card["training_plants"]) in (set(scenario.training_plants(card["fold"])),
+                                            set(scenario.plants))
     assert not set(card["test_plants"]) & set(card["training_plants"])
 
 

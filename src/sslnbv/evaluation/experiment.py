@@ -238,7 +238,7 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int,
     """Figs. 8 / 11 on the first fold: SSL-NBV's kept networks against PC-NBV on its test
     plants; nothing where the budget trains only one of them."""
     k = _folds(scenario, b)[0]
-    if not {"sslnbv", "pcnbv"} <= set(trained[k]):
+    if not {"sslnbv", "pcnbv"} <= set(trained.get(k, {})):
         return {}
     result = annotation_efficiency(scenario, out / f"fold{k}" / run_name, out / "eval" / "pcnbv",
                                    out / "efficiency", k, trained[k]["pcnbv"]["annotations"],
