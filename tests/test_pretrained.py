@@ -27,7 +27,7 @@ SHIPPED = pretrained_names()
 def test_networks_are_shipped_and_small():
     assert "s1-fold1" in SHIPPED
     total = sum((PRETRAINED_DIR / f"{n}.pt").stat().st_size for n in SHIPPED)
-    assert total < 25e6  # about 2 MB a `fast` network: SSL-NBV and PC-NBV per fold
+    assert total < 30e6  # about 2 MB a `fast` network: SSL-NBV and PC-NBV per S1 fold, RW's two
 
 
 @pytest.mark.parametrize("name", SHIPPED)
