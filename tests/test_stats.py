@@ -103,6 +103,12 @@ def test_compare_command_pairs_two_evaluations(tmp_path):
     assert code == 0, out
     table = (tmp_path / "t.md").read_text()
     assert "| oracle |" in table and "(reference)" in table and "p = " in table
+    code, out = invoke("compare", *dirs, "--names", "best, by coverage", "--names", "dice")
+    assert code == 0 and "| best, by coverage |" in out and "| dice |" in out, out
+    code, out = invoke("compare", *dirs, "--names", "best,dice")
+    assert code == 0 and "| best |" in out and "| dice |" in out, out
+    code, out = invoke("compare", *dirs, "--names", "a,b,c")
+    assert code == 2 and "3 names for 2 directories" in out
     other = tmp_path / "other"
     code, out = invoke("evaluate", "--planner", "random", "--plants", "toy", "--reps", "2",
                        "--workers", "1", "--out", other)

@@ -289,12 +289,23 @@ def models(
     console.print(table)
 
 
-def _paired_rows(dirs: list[Path], names: str | None, folds: str | None,
+NAMES_HELP = ("A name per directory: --names ours,random, or once per directory "
+              "(--names 'ours, SWA' --names random) for names with commas.")
+
+
+def _dir_names(names: list[str] | None, n_dirs: int) -> list[str] | None:
+    """--names: one text split on commas, or one option per directory taken as given."""
+    if not names:
+        return None
+    return _csv(names[0]) if len(names) == 1 and n_dirs > 1 else names
+
+
+def _paired_rows(dirs: list[Path], names: list[str] | None, folds: str | None,
                  against: int = 0, column: str = "recon_ratio") -> list[dict]:
     """``comparison_rows`` of evaluate results from the --names and --folds texts."""
     from sslnbv.evaluation.compare import comparison_rows
 
-    labels = _csv(names) or None
+    labels = _dir_names(names, len(dirs))
     if labels is not None and len(labels) != len(dirs):
         raise ValueError(f"--names gives {len(labels)} names for {len(dirs)} directories")
     return comparison_rows(dirs, labels, against, [int(f) for f in _csv(folds)] or None,
@@ -314,7 +325,7 @@ def plot(
     dirs: list[Path] = typer.Argument(..., help="Result directories of `sslnbv evaluate` "
                                       "(a {fold} pattern as in `sslnbv compare`)."),
     out: Path = typer.Option(Path("recon_ratio.png"), help="PNG to write."),
-    names: str | None = typer.Option(None, help="A legend name per directory."),
+    names: list[str] | None = typer.Option(None, help=NAMES_HELP),
     folds: str | None = typer.Option(None, help="Only these folds' cycles (paired dirs)."),
     title: str | None = typer.Option(None, help="Figure title."),
     distance: bool = typer.Option(False, help="Beside R against views, R against the "
@@ -346,7 +357,7 @@ def compare(
                                       "(same scenario, folds, reps and seed); one with "
                                       "{fold} in it, e.g. 'runs/f{fold}-sslnbv', stands "
                                       "for one evaluation per fold."),
-    names: str | None = typer.Option(None, help="A name per directory, e.g. ours,random."),
+    names: list[str] | None = typer.Option(None, help=NAMES_HELP),
     against: int = typer.Option(0, help="Index of the directory the others are tested "
                                 "against (0: the first)."),
     out: Path | None = typer.Option(None, help="Also write the table to this markdown file."),
