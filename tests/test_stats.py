@@ -145,6 +145,11 @@ def test_per_fold_directories_compare_as_one_k_fold_result(tmp_path):
         "paired"]["n"] == 3
     with pytest.raises(FileNotFoundError, match="no directory matches"):
         comparison_rows([tmp_path / "all", tmp_path / "g{fold}"])
+    (tmp_path / "f3").mkdir()  # an evaluation still running: no runs.csv yet
+    assert comparison_rows([tmp_path / "all", tmp_path / "f{fold}"], folds=[1, 2])[1][
+        "paired"]["n"] == 6
+    with pytest.raises(FileNotFoundError, match="runs.csv"):
+        comparison_rows([tmp_path / "all", tmp_path / "f{fold}"])
 
 
 def test_calibration_table_reads_a_threshold_not_reached_as_more_than_n():

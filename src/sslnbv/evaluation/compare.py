@@ -55,14 +55,17 @@ def first_fold_dir(pattern: Path | str) -> Path:
     return next(iter(fold_dirs(pattern).values()))
 
 
-def read_runs(d: Path | str, column: str = "recon_ratio"
+def read_runs(d: Path | str, column: str = "recon_ratio", folds: list[int] | None = None
               ) -> dict[tuple[int, int], list[float]]:
     """:func:`read_runs_csv` of a result directory, or of each fold's directory of a
-    ``{fold}`` pattern, each giving its own fold's cycles."""
+    ``{fold}`` pattern, each giving its own fold's cycles; ``folds``: only those folds'
+    cycles (a pattern's other folds are not read, so they may still be running)."""
     runs = {}
     for fold, path in fold_dirs(d).items():
+        if fold and folds is not None and fold not in folds:
+            continue
         runs.update({k: c for k, c in read_runs_csv(path / "runs.csv", column).items()
-                     if fold in (0, k[0])})
+                     if fold in (0, k[0]) and (folds is None or k[0] in folds)})
     return runs
 
 
@@ -77,8 +80,7 @@ def paired_curves(dirs: list[Path], folds: list[int] | None = None,
     ValueError
         If the directories did not run the same episodes (of ``folds``).
     """
-    runs = [{k: c for k, c in read_runs(d, column).items()
-             if folds is None or k[0] in folds} for d in dirs]
+    runs = [read_runs(d, column, folds) for d in dirs]
     keys = sorted(runs[0])
     if not keys:
         raise ValueError(f"{dirs[0]} has no cycles of folds {folds}")
@@ -100,8 +102,8 @@ def travel(dirs: list[Path], folds: list[int] | None = None, against: int = 0
         curves = paired_curves(dirs, folds, "distance_m")
     except ValueError:
         return None
-    views = [np.array([len(c) for k, c in sorted(read_runs(d).items())
-                       if folds is None or k[0] in folds]) for d in dirs]
+    views = [np.array([len(c) for _, c in sorted(read_runs(d, folds=folds).items())])
+             for d in dirs]
     return [{"views_used": float(v.mean()), "distance_m": float(d[:, -1].mean()),
              "distance_m_mean_per_view": d.mean(axis=0).tolist(),
              "p_distance": paired_test(curves[against][:, -1], d[:, -1])}
