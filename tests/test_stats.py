@@ -74,6 +74,25 @@ def test_runs_csv_round_trip_for_paired_comparisons(tmp_path):
     assert read_runs_csv(tmp_path / "runs.csv") == {(1, 0): [0.3, 0.5], (1, 1): [0.3, 0.6]}
 
 
+def test_travel_counts_views_of_cycles_that_stopped(tmp_path):
+    from sslnbv.evaluation.compare import travel
+    from sslnbv.evaluation.harness import CycleRecord, Episode, write_runs_csv
+
+    def record(rep, distances):
+        n = len(distances)
+        return CycleRecord(Episode(1, rep, "T3", "p", 0, rep), list(range(n)), [0.5] * n,
+                           [0.3] * n, [0.0] * n, [0.5] * n, distances, n_views=4)
+
+    for name, second in (("full", [0.0, 1.0, 2.0, 3.0]), ("stopped", [0.0, 2.0])):
+        (tmp_path / name).mkdir()
+        write_runs_csv(tmp_path / name / "runs.csv",
+                       [record(0, [0.0, 1.0, 1.5, 2.0]), record(1, second)])
+    full, stopped = travel([tmp_path / "full", tmp_path / "stopped"])
+    assert full["views_used"] == 4.0 and stopped["views_used"] == 3.0
+    assert full["distance_m"] == 2.5 and stopped["distance_m"] == 2.0
+    assert stopped["distance_m_mean_per_view"] == [0.0, 1.5, 1.75, 2.0]
+
+
 def test_paired_comparison_known_answer():
     from sslnbv.evaluation.stats import paired_comparison
 

@@ -69,11 +69,11 @@ def read_runs(d: Path | str, column: str = "recon_ratio", folds: list[int] | Non
     return runs
 
 
-def paired_curves(dirs: list[Path], folds: list[int] | None = None,
-                  column: str = "recon_ratio") -> list[np.ndarray]:
-    """The (cycles, views) curves of a ``runs.csv`` column (default R) of each result
-    directory, rows in one episode order; ``folds``: only those folds' cycles. Cycles
-    that stopped early are held at their last value to the longest cycle's views.
+def paired_runs(dirs: list[Path], folds: list[int] | None = None,
+                column: str = "recon_ratio") -> list[list[list[float]]]:
+    """The per-view curves of a ``runs.csv`` column (default R) of each result directory,
+    in one episode order; ``folds``: only those folds' cycles. A cycle that stopped early
+    gives a shorter curve.
 
     Raises
     ------
@@ -88,8 +88,19 @@ def paired_curves(dirs: list[Path], folds: list[int] | None = None,
         if sorted(r) != keys:
             raise ValueError(f"{d} ran other cycles than {dirs[0]}: compare results of one "
                              f"scenario, folds, reps and seed")
-    n = max(len(c) for r in runs for c in r.values())
-    return [pad_curves([r[k] for k in keys], n) for r in runs]
+    return [[r[k] for k in keys] for r in runs]
+
+
+def paired_curves(dirs: list[Path], folds: list[int] | None = None,
+                  column: str = "recon_ratio") -> list[np.ndarray]:
+    """:func:`paired_runs` as (cycles, views) arrays; cycles that stopped early are held
+    at their last value to the longest cycle's views."""
+    return _pad_together(paired_runs(dirs, folds, column))
+
+
+def _pad_together(runs: list[list[list[float]]]) -> list[np.ndarray]:
+    n = max(len(c) for r in runs for c in r)
+    return [pad_curves(r, n) for r in runs]
 
 
 def travel(dirs: list[Path], folds: list[int] | None = None, against: int = 0
@@ -99,15 +110,15 @@ def travel(dirs: list[Path], folds: list[int] | None = None, against: int = 0
     ``dirs[against]``'s (:func:`paired_test`); None where a ``runs.csv`` predates the
     ``distance_m`` column."""
     try:
-        curves = paired_curves(dirs, folds, "distance_m")
+        runs = paired_runs(dirs, folds, "distance_m")
     except ValueError:
         return None
-    views = [np.array([len(c) for _, c in sorted(read_runs(d, folds=folds).items())])
-             for d in dirs]
-    return [{"views_used": float(v.mean()), "distance_m": float(d[:, -1].mean()),
+    curves = _pad_together(runs)
+    return [{"views_used": float(np.mean([len(c) for c in r])),
+             "distance_m": float(d[:, -1].mean()),
              "distance_m_mean_per_view": d.mean(axis=0).tolist(),
              "p_distance": paired_test(curves[against][:, -1], d[:, -1])}
-            for v, d in zip(views, curves, strict=True)]
+            for r, d in zip(runs, curves, strict=True)]
 
 
 def comparison_rows(dirs: list[Path], names: list[str] | None = None,
