@@ -58,6 +58,21 @@ def test_weights_change_only_through_updates(tmp_path):
     assert not all(torch.equal(m1[k], mi[k]) for k in m1)
 
 
+def test_updates_per_iteration_spend_adam_steps_not_annotations(tmp_path):
+    """k updates per motion: k Adam steps on each iteration that trains (5..12 with
+    N = 4), still one annotation per motion; fewer than 1 is refused."""
+    steps = {}
+    for k in (1, 3):
+        cfg = ssl_config("tiny", iterations=12, updates_per_iteration=k)
+        ckpt = load_checkpoint(train_sslnbv(cfg, fake_factory, tmp_path / str(k), rng_seed=2,
+                                            device=CPU))
+        assert ckpt["annotations"] == 12
+        steps[k] = {int(s["step"]) for s in ckpt["optimizer"]["state"].values()}
+    assert steps == {1: {8}, 3: {24}}
+    with pytest.raises(ValueError, match="updates_per_iteration must be at least 1"):
+        ssl_config("tiny", updates_per_iteration=0)
+
+
 def test_resume_equals_an_uninterrupted_run(tmp_path):
     """2 x 6 iterations with a resume in between == 12 straight, weights exactly.
 

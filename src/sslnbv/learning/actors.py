@@ -27,7 +27,6 @@ import numpy as np
 import torch
 
 from sslnbv.env import ReconstructionCycle
-from sslnbv.learning.augment import rotate_batch
 from sslnbv.learning.config import NetworkConfig, SSLConfig
 from sslnbv.learning.exploration import epsilon_greedy, epsilon_schedule
 from sslnbv.learning.losses import weak_target
@@ -43,8 +42,8 @@ from sslnbv.learning.online import (
     evaluate_cycles,
     finish_iteration,
     make_rngs,
-    optimisation_step,
     replay_symmetry,
+    replay_updates,
     run_payload,
     start_run,
 )
@@ -311,13 +310,10 @@ class _Learner:
             run.buffer.relabel(step.view, list(step.earlier))
         target, mask = weak_target(step.view, step.label, run.net.n_candidates)
         run.buffer.add(step.points, step.view_state, target, mask)
-        staleness, loss = self.updates - step.version, None
-        if len(run.buffer) > cfg.batch_size:
-            batch = run.buffer.sample(cfg.batch_size, run.rngs["replay"], self.device)
-            if self.symmetry is not None:
-                batch = rotate_batch(batch, self.symmetry, run.rngs["replay"])
-            loss = optimisation_step(run.net, run.optimizer, run.scheduler, batch, weak=True)
-            self.updates += 1
+        staleness = self.updates - step.version
+        loss = replay_updates(run, cfg, self.symmetry, self.device)
+        if loss is not None:
+            self.updates += cfg.updates_per_iteration
         run.iteration += 1
         run.annotations += 1  # one robot motion, whichever robot made it
         run.epsilon, run.n_cycles = step.epsilon, step.cycle

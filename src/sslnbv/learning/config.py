@@ -95,6 +95,10 @@ class SSLConfig:
     """l: capacity of the circular replay buffer D (section 2.2.3)."""
     batch_size: int = 32
     """N: batch size; training starts once len(D) > N (step 7)."""
+    updates_per_iteration: int = 1
+    """Ours, not the paper's (its step 7 makes one): Adam updates per robot motion, each
+    on its own random batch (Stable-Baselines3's ``gradient_steps``). More updates spend
+    compute, not annotations: A_ssl stays one per motion."""
     eps_ini: float = 1.0
     """epsilon_ini of Eq. 1."""
     eps_min: float = 0.2
@@ -122,6 +126,11 @@ class SSLConfig:
     ``checkpoint-<iteration>.pt``: the networks of the annotation-efficiency curves
     (Figs. 8 and 11), taken at fixed ratios A_ssl / A_off. Those beyond T are never
     reached."""
+
+    def __post_init__(self) -> None:
+        if self.updates_per_iteration < 1:
+            raise ValueError(f"updates_per_iteration must be at least 1 (the paper's step 7 "
+                             f"makes one), got {self.updates_per_iteration}")
 
 
 @dataclass(frozen=True)

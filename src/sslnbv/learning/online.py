@@ -147,13 +147,8 @@ def train_sslnbv(
         target, mask = weak_target(view, label, net.n_candidates)
         buffer.add(points, view_state, target, mask)
         # (7) Once D holds more than N samples: one Adam step on a random batch B_t
-        #     with the weak loss L^w (Eqs. 4-5).
-        loss = None
-        if len(buffer) > cfg.batch_size:
-            batch = buffer.sample(cfg.batch_size, rngs["replay"], device)
-            if symmetry is not None:  # each sample turned with the world (ours, optional)
-                batch = rotate_batch(batch, symmetry, rngs["replay"])
-            loss = optimisation_step(net, run.optimizer, run.scheduler, batch, weak=True)
+        #     with the weak loss L^w (Eqs. 4-5); cfg.updates_per_iteration of them.
+        loss = replay_updates(run, cfg, symmetry, device)
 
         run.iteration += 1
         run.wall_time_s = time.perf_counter() - clock
@@ -191,6 +186,22 @@ def finish_iteration(run: OnlineRun, cfg: SSLConfig, row: dict[str, Any], metric
         save_checkpoint(out_dir / CHECKPOINT_NAME, payload())
     if run.iteration in cfg.snapshot_at:  # Figs. 8 / 11: the net at a fixed A_ssl
         save_checkpoint(out_dir / snapshot_name(run.iteration), payload())
+
+
+def replay_updates(run: TrainingRun, cfg: SSLConfig, symmetry: CandidateSymmetry | None,
+                   device: torch.device) -> float | None:
+    """Step 7: once D holds more than N samples, ``cfg.updates_per_iteration`` Adam steps
+    with L^w (Eqs. 4-5), each on its own random batch B_t; their mean loss (None before)."""
+    if len(run.buffer) <= cfg.batch_size:
+        return None
+    losses = []
+    for _ in range(cfg.updates_per_iteration):
+        batch = run.buffer.sample(cfg.batch_size, run.rngs["replay"], device)
+        if symmetry is not None:  # each sample turned with the world (ours, optional)
+            batch = rotate_batch(batch, symmetry, run.rngs["replay"])
+        losses.append(optimisation_step(run.net, run.optimizer, run.scheduler, batch,
+                                        weak=True))
+    return float(np.mean(losses))
 
 
 def snapshot_name(iteration: int) -> str:
