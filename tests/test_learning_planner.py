@@ -122,6 +122,17 @@ def test_votes_over_every_turn_make_the_prediction_turn_with_the_world():
                            rtol=0.02, atol=0.02 * np.abs(pred).max())
 
 
+def test_vote_turns_are_evenly_spread():
+    from sslnbv.learning.planner import vote_turns
+
+    assert vote_turns(11, 11).tolist() == list(range(11))
+    assert vote_turns(1, 11).tolist() == [0]
+    for votes in (4, 7, 22, 33, 40):  # every turn votes // 11 or one more times
+        counts = np.bincount(vote_turns(votes, 11), minlength=11)
+        assert counts.sum() == votes and counts.max() - counts.min() <= 1
+        assert np.all(np.diff(vote_turns(votes, 11)) >= 0)
+
+
 def test_votes_need_a_symmetric_view_set():
     from sslnbv.world.scenarios import get_scenario
 

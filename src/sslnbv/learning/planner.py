@@ -24,6 +24,12 @@ from sslnbv.learning.network import pick_device, predict_ig, sample_points
 from sslnbv.planners.base import Planner
 
 
+def vote_turns(votes: int, n: int) -> np.ndarray:
+    """The turns (in steps of a candidate set with ``n`` turns) of ``votes`` votes,
+    evenly spaced: each turn ``votes // n`` or one more times, in order."""
+    return np.arange(votes) * n // votes % n
+
+
 class LearnedPlanner(Planner):
     """Greedy next-best view from a trained DL-NBV network (step 2 without exploration).
 
@@ -98,8 +104,7 @@ class LearnedPlanner(Planner):
         """The mean prediction over :attr:`votes` turns (each also mirrored with
         :attr:`mirror`); in transformed world t, candidate j is the original candidate
         ``src[t, j]``."""
-        n = len(sym.angles_rad)
-        turns = np.round(np.arange(self.votes) * n / self.votes).astype(int) % n
+        turns = vote_turns(self.votes, len(sym.angles_rad))
         worlds = [(int(k), m) for m in (False, True)[:1 + self.mirror] for k in turns]
         points = np.stack([turn_points(sample_points(state.accumulated, self.net.cfg.n_points,
                                                      self.rng), sym, k, m) for k, m in worlds])
