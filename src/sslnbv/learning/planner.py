@@ -27,7 +27,7 @@ from sslnbv.planners.base import Planner
 def vote_turns(votes: int, n: int) -> np.ndarray:
     """The turns (in steps of a candidate set with ``n`` turns) of ``votes`` votes,
     evenly spaced: each turn ``votes // n`` or one more times, in order."""
-    return np.arange(votes) * n // votes % n
+    return np.arange(votes) * n // votes
 
 
 class LearnedPlanner(Planner):
