@@ -4,6 +4,7 @@ name where a checkpoint path is taken."""
 from __future__ import annotations
 
 import hashlib
+import json
 
 import numpy as np
 import pytest
@@ -43,9 +44,11 @@ def test_card_matches_weights(name):
     averaged = [s["iteration"] for s in ckpt["provenance"].get("averaged_from", [])]
     assert card.get("averaged_from", []) == averaged
     scenario = get_scenario(card["scenario"])
-    # a fold's training plants, or all of them (RW's start networks, tested on RT1-RT3)
-    assert set(card["training_plants"]) in (set(scenario.training_plants(card["fold"])),
-                                            set(scenario.plants))
+    # a fold's training plants, or chosen ones: all (RW's start networks, tested on RT1-RT3)
+    fold = card["fold"]
+    assert set(card["training_plants"]) == set(scenario.plants if fold is None else
+                                               scenario.training_plants(fold))
+    assert ckpt["provenance"].get("fold", fold) == fold  # older runs: the card says it
     assert not set(card["test_plants"]) & set(card["training_plants"])
 
 
@@ -73,6 +76,12 @@ def test_export_round_trip(tmp_path):
     assert '"label": "share"' in written and '"iterations": 6' in written
     with pytest.raises(ValueError, match="lacks"):
         export_network(run, "x", {"network": "tiny"}, out_dir=tmp_path)
+    # a run without a fold on record: the card must say one, or null for chosen plants
+    no_fold = {k: v for k, v in card.items() if k != "fold"}
+    with pytest.raises(ValueError, match=r"lacks \['fold'\]"):
+        export_network(run, "x", no_fold, out_dir=tmp_path)
+    export_network(run, "x", no_fold | {"fold": None}, out_dir=tmp_path)
+    assert json.loads((tmp_path / "x.json").read_text())["fold"] is None
 
 
 def test_models_command_lists_every_card():

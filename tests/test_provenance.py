@@ -15,6 +15,7 @@ def test_a_checkpoint_refuses_its_training_plants(tmp_path, toy_objs):
     assert code == 0, out
     prov = load_checkpoint(run / "checkpoint.pt")["provenance"]
     assert prov["plants"] == prov["plants_seen"] == [Path(seen).stem]
+    assert prov["fold"] is None  # chosen plants, no fold's
     args = ("evaluate", "--planner", "sslnbv", "--checkpoint", run / "checkpoint.pt",
             "--reps", "1", "--out", tmp_path / "e")
     code, out = invoke(*args, "--plants", seen)

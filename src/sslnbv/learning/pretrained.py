@@ -22,7 +22,7 @@ from sslnbv.learning.checkpoint import PRETRAINED_DIR, load_checkpoint, save_che
 CARD_KEYS = ("name", "method", "label", "precision", "network", "scenario", "fold",
              "training_plants", "test_plants", "n_candidates", "iterations", "annotations",
              "wall_time_s", "commit", "test_result", "sha256", "bytes")
-"""What every model card says."""
+"""What every model card says (``fold`` null: trained on chosen plants, no fold's)."""
 
 
 def pretrained_names() -> list[str]:
@@ -60,14 +60,15 @@ def export_network(run_checkpoint: str | Path, name: str, card: dict[str, Any],
     full = {"name": name, "method": ckpt["method"],
             "label": ckpt["train_config"].get("label", "share"),
             "precision": ckpt["network_config"].get("precision", "fp32"),
-            "scenario": prov.get("scenario"), "fold": prov.get("fold"),
+            "scenario": prov.get("scenario"),
+            **({"fold": prov["fold"]} if "fold" in prov else {}),  # None: chosen plants
             "training_plants": prov["plants"], "n_candidates": ckpt["n_candidates"],
             "iterations": ckpt["iteration"], "annotations": ckpt["annotations"],
             "wall_time_s": round(float(ckpt["wall_time_s"]), 1), "commit": prov.get("commit"),
             **({"averaged_from": [int(s["iteration"]) for s in prov["averaged_from"]]}
                if "averaged_from" in prov else {}),  # sslnbv.learning.averaging (SWA)
             **card, "sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
-    missing = [k for k in CARD_KEYS if full.get(k) is None]
+    missing = [k for k in CARD_KEYS if k not in full or (full[k] is None and k != "fold")]
     if missing:
         raise ValueError(f"the card of {name} lacks {missing}: pass them in card")
     (Path(out_dir) / f"{name}.json").write_text(json.dumps(full, indent=1) + "\n")

@@ -67,6 +67,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     if dataset is not None:
         read_dataset_meta(dataset)  # fails clearly when it is not a dataset
     train_plants = plants or scenario.training_plants(fold)
+    run_fold = None if plants else fold  # chosen plants are no fold's
     overrides: dict = {"views_per_cycle": scenario.n_views}
     if label is None and init is not None:
         label = load_checkpoint(init)["train_config"].get("label")
@@ -107,22 +108,22 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
                     "slower: train with --precision auto (fp32 here)", pick_device().type)
     asked = (method, trained_label, sorted(plant_label(p) for p in train_plants))
     if resume and (finished := _weights_only_run(Path(out_dir), asked, target)):
-        return _summary(method, scenario, fold, preset, train_plants, finished, t0)
+        return _summary(method, scenario, run_fold, preset, train_plants, finished, t0)
     factory = CycleFactory(scenario, train_plants, dataset=dataset, units=units,
                            label=cycle_label, sensor=sensor)
     with held_directory(out_dir):
         prepare_run_dir(Path(out_dir), resume, overwrite, scenario.n_candidates)
         factory.check_plants()
-        with progress_bar(f"training {method} on {scenario.name} fold {fold}",
-                          total) as bar:
+        where = f"fold {fold}" if run_fold else f"{len(train_plants)} chosen plants"
+        with progress_bar(f"training {method} on {scenario.name} {where}", total) as bar:
             def progress(row: dict) -> None:  # one unit: an iteration, or an epoch
                 if method == "sslnbv" or row.get("epoch") is not None:
                     bar()
 
             path = trainer(factory, out_dir, seed, init_checkpoint=init, resume=resume,
-                           progress=progress, provenance=provenance(scenario, fold, train_plants,
-                                                                init))
-    return _summary(method, scenario, fold, preset, train_plants, path, t0)
+                           progress=progress,
+                           provenance=provenance(scenario, run_fold, train_plants, init))
+    return _summary(method, scenario, run_fold, preset, train_plants, path, t0)
 
 
 def offline_annotations(scenario: Scenario, preset: str = "paper",
@@ -140,7 +141,7 @@ def _scenario_key(scenario: Scenario) -> str | None:
     return key if key in ("S1", "S2", "RW") else None
 
 
-def _summary(method: str, scenario: Scenario, fold: int, preset: str,
+def _summary(method: str, scenario: Scenario, fold: int | None, preset: str,
              train_plants: Sequence[str], path: Path, t0: float) -> dict:
     ckpt = load_checkpoint(path)
     return {"method": method, "scenario": scenario.name, "fold": fold, "preset": preset,
@@ -176,10 +177,11 @@ def _weights_only_run(out_dir: Path, asked: tuple, target: int) -> Path | None:
     return path
 
 
-def provenance(scenario: Scenario, fold: int, plants: tuple[str, ...],
+def provenance(scenario: Scenario, fold: int | None, plants: tuple[str, ...],
                init: Path | None) -> dict:
-    """What a checkpoint was trained on: this run's scenario, fold and plants, every plant
-    its network has seen (the ``init`` checkpoint's too) and the code's git commit."""
+    """What a checkpoint was trained on: this run's scenario, fold (None: plants chosen
+    with ``--plants``, no fold's) and plants, every plant its network has seen (the
+    ``init`` checkpoint's too) and the code's git commit."""
     seen = {plant_label(p) for p in plants}
     if init is not None:
         seen |= set(load_checkpoint(init).get("provenance", {}).get("plants_seen", []))
