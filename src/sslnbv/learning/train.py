@@ -51,13 +51,15 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     a run already in it is replaced only with ``overwrite`` (``sslnbv train`` passes
     ``--overwrite``, default off) and continued with ``resume``.
 
-    ``label``: the IG label trained on; default the ``init`` checkpoint's (fine-tuning
-    keeps what the network predicts), else the config's (SSL-NBV: Eq. 2's share; PC-NBV:
-    ground-truth coverage). ``precision``: fp32, bf16 or auto (default: the config's).
-    ``sensor``: a robot driver's ``module:factory`` (:mod:`sslnbv.world.robot`) that
-    captures the views instead of the simulator. ``settings``: ``KEY=VALUE`` overrides of
-    any config field (``sslnbv train --set``, :func:`~sslnbv.learning.config.parse_settings`),
-    applied last; the checkpoint records the config trained with. ``actors``: SSL-NBV
+    ``plants``: train on these instead of ``fold``'s training plants; the run then has no
+    fold (None in its provenance and summary). ``label``: the IG label trained on; default
+    the ``init`` checkpoint's (fine-tuning keeps what the network predicts), else the
+    config's (SSL-NBV: Eq. 2's share; PC-NBV: ground-truth coverage). ``precision``:
+    fp32, bf16 or auto (default: the config's). ``sensor``: a robot driver's
+    ``module:factory`` (:mod:`sslnbv.world.robot`) that captures the views instead of the
+    simulator. ``settings``: ``KEY=VALUE`` overrides of any config field (``sslnbv train
+    --set``, :func:`~sslnbv.learning.config.parse_settings`), applied last; the checkpoint
+    records the config trained with. ``actors``: SSL-NBV
     with k robots feeding one learner (:mod:`~sslnbv.learning.actors`).
     """
     if method not in METHODS:
