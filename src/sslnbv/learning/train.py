@@ -59,8 +59,8 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     ``module:factory`` (:mod:`sslnbv.world.robot`) that captures the views instead of the
     simulator. ``settings``: ``KEY=VALUE`` overrides of any config field (``sslnbv train
     --set``, :func:`~sslnbv.learning.config.parse_settings`), applied last; the checkpoint
-    records the config trained with. ``actors``: SSL-NBV
-    with k robots feeding one learner (:mod:`~sslnbv.learning.actors`).
+    records the config trained with. ``actors``: SSL-NBV with k robots feeding one
+    learner (:mod:`~sslnbv.learning.actors`).
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose sslnbv or pcnbv")
