@@ -13,7 +13,8 @@ from sslnbv.learning.averaging import average_checkpoints
 from sslnbv.learning.buffer import ReplayBuffer
 from sslnbv.learning.checkpoint import load_checkpoint, network_from_checkpoint
 from sslnbv.learning.config import ssl_config
-from sslnbv.learning.online import snapshot_name, train_sslnbv
+from sslnbv.learning.online import train_sslnbv
+from sslnbv.learning.trainer import snapshot_name
 from sslnbv.planners.base import make_planner
 from test_learning_fakes import FakeCycle
 

@@ -9,8 +9,8 @@ import sys
 import pytest
 from rich.console import Console
 
-from sslnbv.evaluation.bench import ITERATION_STEPS, PRESETS, TARGETS
-from sslnbv.evaluation.bench_table import STEP_LABELS, render_bench
+from sslnbv.bench.measure import ITERATION_STEPS, PRESETS, TARGETS
+from sslnbv.bench.table import STEP_LABELS, render_bench
 from sslnbv.evaluation.timing import median_time
 
 SECONDS = ("ig_prediction_pcnbv_s", "ig_prediction_voxel_s", "capture_s", "novelty_s",

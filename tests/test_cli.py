@@ -120,8 +120,8 @@ def test_train_with_two_actors_in_turn(tmp_path, toy_objs):
 
 
 def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
-    from sslnbv.evaluation.experiment import run_experiment
     from sslnbv.learning.train import offline_annotations
+    from sslnbv.studies.experiment import run_experiment
 
     world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                     plants=tuple(toy_objs), folds=((toy_objs[0],),))
@@ -167,8 +167,8 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
 
 
 def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
-    from sslnbv.evaluation.experiment import run_experiment
     from sslnbv.learning.train import train_method
+    from sslnbv.studies.experiment import run_experiment
 
     s1 = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                  plants=tuple(toy_objs), folds=((toy_objs[0],),))

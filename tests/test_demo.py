@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from sslnbv.evaluation.demo import DemoConfig, run_demo
+from sslnbv.studies.demo import DemoConfig, run_demo
 
 
 def test_demo_writes_its_report(tmp_path):

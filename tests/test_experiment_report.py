@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from sslnbv.evaluation.efficiency import efficiency_markdown, snapshot_iterations
-from sslnbv.evaluation.experiment import timing_markdown
+from sslnbv.studies.efficiency import efficiency_markdown, snapshot_iterations
+from sslnbv.studies.experiment import timing_markdown
 
 
 def test_snapshots_fall_at_the_papers_ratios_of_a_off():
@@ -57,9 +57,9 @@ def test_retime_runs_the_learned_planner_again_on_the_cpu(tmp_path, toy_objs):
     from dataclasses import replace
 
     from sslnbv.evaluation.crossval import evaluate_planner
-    from sslnbv.evaluation.experiment import retime
     from sslnbv.geometry.camera import CameraIntrinsics
     from sslnbv.learning.train import train_method
+    from sslnbv.studies.experiment import retime
     from sslnbv.world.scenarios import get_scenario
 
     world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),

@@ -150,7 +150,7 @@ def test_resume_with_another_config_warns(tmp_path, caplog):
 
 def test_a_field_added_since_the_checkpoint_is_no_change(caplog):
     """A checkpoint written before a config field existed resumes without a warning."""
-    from sslnbv.learning.online import warn_config_change
+    from sslnbv.learning.trainer import warn_config_change
 
     with caplog.at_level("WARNING"):
         warn_config_change({"lr": 0.001}, {"lr": 0.001, "hindsight": False})
@@ -234,7 +234,7 @@ def test_hindsight_labels_each_sample_with_every_later_view_of_its_cycle(make_cy
 def test_a_diverged_update_stops_with_a_clear_error_and_leaves_the_weights():
     from sslnbv.learning.buffer import ReplayBatch
     from sslnbv.learning.network import build_network
-    from sslnbv.learning.online import make_optimizer, optimisation_step
+    from sslnbv.learning.trainer import make_optimizer, optimisation_step
 
     cfg = ssl_config("tiny")
     net = build_network(cfg.network, 6, torch.device("cpu"), torch.Generator().manual_seed(0))

@@ -111,7 +111,7 @@ def test_one_ray_actor_trains_the_sequential_network(ray_instance, tmp_path):
 
 def test_an_experiment_on_ray_gives_the_local_results(ray_instance, tmp_path, toy_objs,
                                                        monkeypatch):
-    from sslnbv.evaluation import experiment
+    from sslnbv.studies import experiment
 
     budget = replace(experiment.BUDGETS["tiny"], methods=(), baselines=("random", "predefined"))
     monkeypatch.setitem(experiment.BUDGETS, "tiny", budget)  # no training: the planners
@@ -137,7 +137,7 @@ def test_without_ray_the_backend_says_how_to_install_it(monkeypatch):
 
 def test_a_sweep_on_ray_gives_one_table_against_its_baseline(ray_instance, tmp_path,
                                                              toy_objs):
-    from sslnbv.evaluation.sweep import read_spec, run_sweep
+    from sslnbv.studies.sweep import read_spec, run_sweep
 
     spec_file = tmp_path / "grid.toml"
     spec_file.write_text('method = ["random", "sslnbv"]\nbaseline = "random"\n'

@@ -49,7 +49,7 @@ def test_summarize_contract_keys():
 
 
 def test_calibration_targets_on_known_curves():
-    from sslnbv.evaluation.calibration import targets
+    from sslnbv.studies.calibration import targets
 
     def figs(v9, final, auc):
         return {"views_to_0.9": v9, "final_recon_ratio": final, "auc": auc}
@@ -174,7 +174,7 @@ def test_per_fold_directories_compare_as_one_k_fold_result(tmp_path):
 def test_calibration_table_reads_a_threshold_not_reached_as_more_than_n():
     from rich.console import Console
 
-    from sslnbv.evaluation.calibration import calibration_table
+    from sslnbv.studies.calibration import calibration_table
 
     figs = {"views": 10, "views_to_0.8": 6, "views_to_0.9": None, "final_recon_ratio": 0.88,
             "auc": 0.7, "recon_ratio_mean": [0.5] * 10}

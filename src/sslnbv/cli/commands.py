@@ -83,7 +83,7 @@ def plants(
     rows = list_plants()
     report = None
     if calibrate:
-        from sslnbv.evaluation.calibration import calibrate_plants
+        from sslnbv.studies.calibration import calibrate_plants
 
         report = calibrate_plants(reps=reps, seed=seed, workers=workers or None)
     if json_out:
@@ -99,7 +99,7 @@ def plants(
                       str(r["triangles"]))
     console.print(table)
     if report:
-        from sslnbv.evaluation.calibration import calibration_table
+        from sslnbv.studies.calibration import calibration_table
 
         console.print(calibration_table(report))
 
@@ -516,7 +516,7 @@ def experiment(
 ) -> None:
     """Run a whole experiment of the paper: training, every planner, report.md; a rerun
     into --out resumes from what it holds."""
-    from sslnbv.evaluation.experiment import run_experiment
+    from sslnbv.studies.experiment import run_experiment
 
     _validate(out_dir=out, workers=(workers, 0), seed=(seed, 0))
     report = run_experiment(name, out, budget, seed, workers or None, init,
@@ -542,8 +542,8 @@ def sweep(
     the spec's `seed` list."""
     import json
 
-    from sslnbv.evaluation.sweep import read_spec, run_sweep
     from sslnbv.ray_support import check_backend
+    from sslnbv.studies.sweep import read_spec, run_sweep
 
     _validate(out_dir=out, workers=(workers, 0))
     check_backend(backend)
@@ -564,7 +564,7 @@ def demo(
 ) -> None:
     """The shipped SSL-NBV network against the classic planners on unseen tomatoes, online
     fine-tuning on peppers, pictures of a scan: report.md in a few minutes."""
-    from sslnbv.evaluation.demo import run_demo
+    from sslnbv.studies.demo import run_demo
 
     _validate(out_dir=out, seed=(seed, 0), workers=(workers, 0))
 
@@ -583,8 +583,8 @@ def bench(
 ) -> None:
     """The speed table: IG prediction per planner, capture, novelty, an iteration, a
     training step, against this machine's GEMM rate (Table 1)."""
-    from sslnbv.evaluation.bench import run_bench
-    from sslnbv.evaluation.bench_table import render_bench
+    from sslnbv.bench.measure import run_bench
+    from sslnbv.bench.table import render_bench
 
     _validate(threads=(threads, 0))
 

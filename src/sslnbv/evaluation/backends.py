@@ -15,11 +15,8 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, Protocol
 
-from sslnbv.evaluation.harness import CycleRecord, EpisodeBatch, one_thread, run_batches
+from sslnbv.evaluation.harness import Done, EpisodeBatch, one_thread, run_batches
 from sslnbv.ray_support import check_backend
-
-Done = Callable[[int, CycleRecord], None]
-"""Called with (batch index, record) for every finished cycle."""
 
 
 class Backend(Protocol):

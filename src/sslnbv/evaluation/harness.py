@@ -223,8 +223,12 @@ def _run_in_worker(task: tuple[int, Episode]) -> CycleRecord:
     return run_episode(factory, episode, _PLANNERS[batch], stop)
 
 
+Done = Callable[[int, CycleRecord], None]
+"""Called with (batch index, record) for every finished cycle (a backend's callback)."""
+
+
 def run_batches(batches: list[EpisodeBatch], workers: int | None = None,
-                done: Callable[[int, CycleRecord], object] | None = None
+                done: Done | None = None
                 ) -> list[list[CycleRecord]]:
     """Every episode of every batch over one pool of ``workers`` processes (default: all
     cores), ``done(batch index, record)`` after each. Each batch's records come back in
@@ -275,12 +279,11 @@ def run_episodes(factory: CycleFactory, planner_name: str, episodes: list[Episod
 
 
 def _done(record: CycleRecord, progress: Callable[[], None] | None,
-          on_record: Callable[[CycleRecord], None] | None = None) -> CycleRecord:
+          on_record: Callable[[CycleRecord], None] | None = None) -> None:
     if on_record is not None:
         on_record(record)
     if progress is not None:
         progress()
-    return record
 
 
 # -- results ------------------------------------------------------------------------------

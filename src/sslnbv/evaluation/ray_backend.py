@@ -16,8 +16,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from sslnbv.env.factory import CycleFactory
-from sslnbv.evaluation.backends import Done, EpisodeBatch
-from sslnbv.evaluation.harness import CycleRecord, Episode, StopRule, run_episode
+from sslnbv.evaluation.harness import (
+    CycleRecord,
+    Done,
+    Episode,
+    EpisodeBatch,
+    StopRule,
+    run_episode,
+)
 from sslnbv.planners.base import (
     Planner,
     PlannerFactory,

@@ -27,25 +27,27 @@ import numpy as np
 import torch
 
 from sslnbv.env import ReconstructionCycle
+from sslnbv.learning.checkpoint import CHECKPOINT_NAME
 from sslnbv.learning.config import NetworkConfig, SSLConfig
 from sslnbv.learning.exploration import epsilon_greedy, epsilon_schedule
 from sslnbv.learning.losses import weak_target
 from sslnbv.learning.network import PCNBVNet, pick_device, predict_ig, sample_points
 from sslnbv.learning.online import (
-    CHECKPOINT_NAME,
     METRIC_COLUMNS,
-    EnvFactory,
-    MetricsLog,
     OnlineRun,
-    Progress,
-    check_label,
-    evaluate_cycles,
     finish_iteration,
-    make_rngs,
     replay_symmetry,
     replay_updates,
     run_payload,
     start_run,
+)
+from sslnbv.learning.trainer import (
+    EnvFactory,
+    MetricsLog,
+    Progress,
+    check_label,
+    evaluate_cycles,
+    make_rngs,
 )
 from sslnbv.ray_support import check_backend
 

@@ -34,7 +34,7 @@ from sslnbv.learning.network import (
     pick_device,
     sample_points,
 )
-from sslnbv.learning.online import (
+from sslnbv.learning.trainer import (
     EnvFactory,
     MetricsLog,
     Progress,

@@ -8,7 +8,6 @@ reconstructs the plant and yields one weakly supervised training sample.
 
 from __future__ import annotations
 
-import csv
 import logging
 import time
 from collections.abc import Callable
@@ -22,43 +21,46 @@ import torch
 
 from sslnbv.env import CycleState, ReconstructionCycle
 from sslnbv.learning.augment import CandidateSymmetry, candidate_symmetry, rotate_batch
-from sslnbv.learning.buffer import ReplayBatch, ReplayBuffer
+from sslnbv.learning.buffer import ReplayBuffer
 from sslnbv.learning.checkpoint import (
     CHECKPOINT_NAME,
     FORMAT_VERSION,
     config_dict,
     load_checkpoint,
     network_from_checkpoint,
-    restore_rng_states,
     rng_states,
     save_checkpoint,
 )
 from sslnbv.learning.config import SSLConfig
-from sslnbv.learning.exploration import argmax_unvisited, epsilon_greedy, epsilon_schedule
-from sslnbv.learning.losses import weak_loss, weak_target
+from sslnbv.learning.exploration import epsilon_greedy, epsilon_schedule
+from sslnbv.learning.losses import weak_target
 from sslnbv.learning.network import (
-    PCNBVNet,
     build_network,
-    flushed_denormals,
     pick_device,
     predict_ig,
     sample_points,
 )
+from sslnbv.learning.trainer import (
+    EnvFactory,
+    MetricsLog,
+    Progress,
+    TrainingRun,
+    check_label,
+    evaluate_cycles,
+    make_optimizer,
+    make_rngs,
+    optimisation_step,
+    restore_training,
+    snapshot_name,
+)
 
 log = logging.getLogger(__name__)
 
-EnvFactory = Callable[[np.random.Generator], ReconstructionCycle]
-"""Makes the cycle of a random training plant and pose from a generator."""
-Progress = Callable[[dict[str, Any]], None]
-"""Called with each metrics row."""
 
 METRIC_COLUMNS = ("iteration", "cycle", "view", "loss", "epsilon", "ig", "label",
                   "annotations", "recon_ratio", "eval_recon", "faults", "wall_time_s")
 """``faults``: captures of the iteration that raised, returned nothing or NaN / inf points
 (:meth:`ReconstructionCycle.capture`); the run goes on."""
-RNG_NAMES = ("env", "act", "replay")
-"""The numpy generators of a run: cycles and start views; sampling and exploration;
-replay batches."""
 
 
 def train_sslnbv(
@@ -204,9 +206,6 @@ def replay_updates(run: TrainingRun, cfg: SSLConfig, symmetry: CandidateSymmetry
     return float(np.mean(losses))
 
 
-def snapshot_name(iteration: int) -> str:
-    """File name of the copy of the checkpoint kept at ``iteration`` (``cfg.snapshot_at``)."""
-    return f"checkpoint-{iteration}.pt"
 
 
 def replay_symmetry(cfg: SSLConfig, cycle: ReconstructionCycle) -> CandidateSymmetry | None:
@@ -220,92 +219,15 @@ def replay_symmetry(cfg: SSLConfig, cycle: ReconstructionCycle) -> CandidateSymm
     return symmetry
 
 
-def optimisation_step(net: PCNBVNet, optimizer: torch.optim.Optimizer,
-                      scheduler: torch.optim.lr_scheduler.LRScheduler | None,
-                      batch: ReplayBatch, weak: bool) -> float:
-    """One Adam update on ``batch`` with L^w (Eqs. 4-5) or L^s (Eq. 3); returns the loss."""
-    net.train()
-    with flushed_denormals():
-        pred = net(batch.points, batch.view_state)
-        # L^s is L^w with every a_i = 1; strong batches carry an all-ones mask.
-        loss = weak_loss(pred, batch.target, batch.mask if weak else torch.ones_like(pred))
-        if not torch.isfinite(loss):  # an update now would spread NaN into every weight
-            raise FloatingPointError(
-                f"training diverged: the loss is {float(loss.detach())}; the last checkpoint holds "
-                "the network before it: resume from it with a lower learning rate "
-                "(--set lr=...)")
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-    if scheduler is not None:
-        scheduler.step()
-    return float(loss.detach())
 
 
-def make_optimizer(net: PCNBVNet, lr: float, weight_decay: float, step: int, gamma: float
-                   ) -> tuple[torch.optim.Adam, torch.optim.lr_scheduler.StepLR | None]:
-    """Adam and, when ``step`` > 0, StepLR(step, gamma) stepped once per update."""
-    optimizer = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
-    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step, gamma) if step > 0 else None
-    return optimizer, scheduler
 
 
-@torch.inference_mode()
-def evaluate_cycles(net: PCNBVNet, env_factory: EnvFactory, n_cycles: int, n_views: int,
-                    seed: int, device: torch.device) -> float:
-    """Mean final reconstruction ratio R of greedy planning on fixed validation cycles.
-
-    The cycles (plants, poses, start views, point samples) depend on ``seed`` only, so
-    every evaluation of a run scores the same set. NaN where the source has no ground
-    truth.
-    """
-    scores = []
-    for cycle_seed in np.random.SeedSequence(seed).generate_state(n_cycles, np.uint64):
-        rng = np.random.default_rng(int(cycle_seed))
-        cycle = env_factory(rng)
-        state = cycle.reset(int(rng.integers(cycle.n_candidates)))
-        while state.step < n_views:
-            points = sample_points(state.accumulated, net.cfg.n_points, rng)
-            state = cycle.step(argmax_unvisited(
-                predict_ig(net, points, state.view_state, device), state.visited))
-        scores.append(state.recon_ratio[-1] if state.recon_ratio else np.nan)
-    return float(np.mean(scores))
 
 
-class MetricsLog:
-    """A CSV file written row by row; on resume keeps only rows up to the checkpoint."""
-
-    def __init__(self, path: Path, columns: tuple[str, ...], keep_until: int | None) -> None:
-        kept: list[dict[str, str]] = []
-        if keep_until is not None and path.exists():
-            with open(path, newline="") as fh:
-                kept = [r for r in csv.DictReader(fh) if int(r["iteration"]) <= keep_until]
-        self._fh = open(path, "w", newline="")
-        self._writer = csv.DictWriter(self._fh, fieldnames=columns)
-        self._writer.writeheader()
-        self._writer.writerows(kept)
-
-    def write(self, row: dict[str, Any]) -> None:
-        self._writer.writerow({k: "" if v is None else v for k, v in row.items()})
-        self._fh.flush()
-
-    def close(self) -> None:
-        self._fh.close()
 
 
 # -- run state: start, resume, checkpoint ---------------------------------------------------
-@dataclass
-class TrainingRun:
-    """What every trainer's run holds: network, optimiser, data and generators."""
-
-    net: PCNBVNet
-    optimizer: torch.optim.Adam
-    scheduler: torch.optim.lr_scheduler.StepLR | None
-    buffer: ReplayBuffer
-    rngs: dict[str, np.random.Generator]
-    torch_gen: torch.Generator
-    rng_seed: int
-    val_seed: int
 
 
 @dataclass
@@ -323,21 +245,8 @@ class OnlineRun(TrainingRun):
     provenance: dict[str, Any] = field(default_factory=dict)
 
 
-def check_label(cycle: ReconstructionCycle, label: str) -> None:
-    """The environment must measure the label the config trains on."""
-    if cycle.label != label:
-        raise ValueError(f"the environment's cycles measure the {cycle.label!r} label, the "
-                         f"config trains on {label!r}: build them with label={label!r}")
 
 
-def make_rngs(seed: int) -> tuple[dict[str, np.random.Generator], torch.Generator, int]:
-    """Independent numpy generators (:data:`RNG_NAMES`), a torch generator and a
-    validation seed, all derived from ``seed``."""
-    children = np.random.SeedSequence(seed).spawn(len(RNG_NAMES) + 2)
-    rngs = {name: np.random.default_rng(ss) for name, ss in zip(RNG_NAMES, children,
-                                                                  strict=False)}
-    torch_gen = torch.Generator().manual_seed(int(children[-2].generate_state(1)[0]))
-    return rngs, torch_gen, int(children[-1].generate_state(1)[0])
 
 
 def _begin_cycle(run: OnlineRun, env_factory: EnvFactory) -> None:
@@ -384,41 +293,10 @@ def _resume(cfg: SSLConfig, env_factory: EnvFactory, out_dir: Path,
                      ckpt["wall_time_s"], provenance=ckpt.get("provenance", {}))
 
 
-def restore_training(out_dir: Path, method: str, cfg: Any, lr_step: int, capacity: int,
-                     device: torch.device) -> tuple:
-    """What every trainer resumes from its checkpoint: the checkpoint itself, the network,
-    the optimiser and scheduler, the replay buffer and the generators."""
-    ckpt = load_checkpoint(out_dir / CHECKPOINT_NAME)
-    if ckpt["method"] != method:
-        raise ValueError(f"{out_dir / CHECKPOINT_NAME} is a {ckpt['method']!r} checkpoint; "
-                         f"resume it with its own trainer")
-    warn_config_change(ckpt["train_config"], config_dict(cfg))
-    net = network_from_checkpoint(ckpt, device)
-    optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, lr_step, cfg.lr_gamma)
-    optimizer.load_state_dict(ckpt["optimizer"])
-    if scheduler is not None and ckpt["scheduler"] is not None:
-        scheduler.load_state_dict(ckpt["scheduler"])
-    buffer = ReplayBuffer(capacity, net.cfg.n_points, net.n_candidates)
-    buffer.load_state_dict(ckpt["buffer"])
-    rngs, torch_gen, _ = make_rngs(ckpt["extra"]["rng_seed"])
-    restore_rng_states(ckpt["rng"], rngs, torch_gen)
-    return ckpt, net, optimizer, scheduler, buffer, rngs, torch_gen
 
 
-RESUME_MAY_CHANGE = ("iterations", "epochs", "eval_every", "eval_cycles", "checkpoint_every",
-                     "snapshot_at")
-"""Config fields that may differ between a run and its resumption without a warning."""
 
 
-def warn_config_change(saved: dict[str, Any], now: dict[str, Any]) -> None:
-    """Log the fields (other than :data:`RESUME_MAY_CHANGE`) a resume changes. A field
-    the checkpoint lacks was added to the config after it was written: not a change."""
-    changed = sorted(k for k in set(saved) | set(now)
-                     if k not in RESUME_MAY_CHANGE and k in saved and saved[k] != now.get(k))
-    if changed:
-        log.warning("resuming with a changed config (%s): the network and the optimiser "
-                    "keep the checkpoint's settings, other changes apply from here on",
-                    ", ".join(changed))
 
 
 def replay_cycle(env_factory: EnvFactory, cycle_seed: int, history: list[int],

@@ -1,9 +1,9 @@
 """The speed table of ``sslnbv bench`` as Rich renderables, from the JSON-ready result of
-:func:`sslnbv.evaluation.bench.run_bench` (what is measured lives there)."""
+:func:`sslnbv.bench.measure.run_bench` (what is measured lives there)."""
 
 from __future__ import annotations
 
-from sslnbv.evaluation.bench import ITERATION_STEPS, PAPER_T, PRESETS, QUICK_BATCH, TARGETS
+from sslnbv.bench.measure import ITERATION_STEPS, PAPER_T, PRESETS, QUICK_BATCH, TARGETS
 
 
 def machine_line(info: dict) -> str:

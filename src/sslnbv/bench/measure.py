@@ -1,6 +1,6 @@
 """`sslnbv bench`: the speed table, each figure measured here with warm-up and the median
 of repeated trials (:mod:`sslnbv.evaluation.timing`), and the network figures held against
-this machine's own GEMM rate; :mod:`sslnbv.evaluation.bench_table` renders it.
+this machine's own GEMM rate; :mod:`sslnbv.bench.table` renders it.
 
 Every figure times the library functions the planners and the online loop call, on a real
 S1 cycle (plant T6, 0.5 m, three views taken); nothing here re-implements them. Table 1
@@ -213,7 +213,7 @@ def bench_train_step(net, cfg, buffer, batch_size: int, device: Any, max_repeats
     in :data:`TRAIN_BUDGET_S`, at least two, at most ``max_repeats``. ``quick``: the
     counted step is the only one and its time is the figure.
     """
-    from sslnbv.learning.online import make_optimizer, optimisation_step
+    from sslnbv.learning.trainer import make_optimizer, optimisation_step
 
     optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_updates,
                                           cfg.lr_gamma)

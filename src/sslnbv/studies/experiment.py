@@ -39,17 +39,17 @@ from sslnbv.evaluation.crossval import (
     prepare_evaluation,
     run_jobs,
 )
-from sslnbv.evaluation.efficiency import (
-    annotation_efficiency,
-    efficiency_markdown,
-    plot_efficiency,
-    snapshot_iterations,
-)
 from sslnbv.evaluation.figures import plot_recon_curves
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME
 from sslnbv.learning.train import offline_annotations, train_method
 from sslnbv.ray_support import check_backend
+from sslnbv.studies.efficiency import (
+    annotation_efficiency,
+    efficiency_markdown,
+    plot_efficiency,
+    snapshot_iterations,
+)
 from sslnbv.world.scenarios import Scenario, get_scenario
 
 BASELINES = ("random", "predefined", "voxel", "voxel-grid", "ig-oracle", "oracle")
@@ -325,7 +325,7 @@ def learning_curve(out: Path, fold: int, path: Path) -> Path | None:
 
     The score is the trainer's ``eval_recon``: mean final R of greedy cycles on fixed
     validation cycles of the *training* plants, not the fold's test plants; the paper's
-    Fig. 8 on the test plants is :func:`~sslnbv.evaluation.efficiency.plot_efficiency`.
+    Fig. 8 on the test plants is :func:`~sslnbv.studies.efficiency.plot_efficiency`.
     """
     import matplotlib
 

@@ -17,7 +17,7 @@ from typing import Any
 from sslnbv.evaluation.compare import comparison_rows
 from sslnbv.evaluation.crossval import evaluate_planner
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME, load_checkpoint
-from sslnbv.learning.online import snapshot_name
+from sslnbv.learning.trainer import snapshot_name
 
 RATIOS = (0.02, 0.05, 0.09, 0.21, 0.5, 1.0)
 """A_ssl / A_off at which SSL-NBV's network is kept (the paper's 9 % and 21 % included)."""

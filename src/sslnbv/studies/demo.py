@@ -99,8 +99,9 @@ def finetune_s2(cfg: DemoConfig, out_dir: Path, seed: int
     import torch
 
     from sslnbv.learning.config import ssl_config
-    from sslnbv.learning.online import snapshot_name, train_sslnbv
+    from sslnbv.learning.online import train_sslnbv
     from sslnbv.learning.train import provenance
+    from sslnbv.learning.trainer import snapshot_name
 
     s2 = get_scenario("s2")
     label = checkpoint_label(cfg.network)
