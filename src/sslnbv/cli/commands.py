@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from sslnbv.cli import command, emit_json
+from sslnbv.cli.app import command, emit_json
 from sslnbv.planners import planner_names
 from sslnbv.progress import console, progress_bar
 

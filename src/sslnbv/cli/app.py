@@ -1,0 +1,104 @@
+"""The ``sslnbv`` Typer app and what every command shares: one-line errors, ``--json``.
+
+Every error a user can cause (bad arguments, files, OS errors) ends in one line naming what
+was wrong and exit code 2; anything else in one line and exit code 1. Either way the
+traceback goes to :func:`sslnbv.files.error_log_path`, and ``--debug`` shows it.
+"""
+
+from __future__ import annotations
+
+import datetime
+import errno
+import functools
+import json
+import sys
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="SSL-NBV: self-supervised next-best-view planning for 3D plant "
+                       "reconstruction.")
+
+USER_ERRORS = (ValueError, KeyError, OSError)
+_OPTIONS = {"debug": False}
+
+OS_ERROR_HINTS = {
+    errno.ENOSPC: "the disk is full: free some space or write elsewhere",
+    errno.EDQUOT: "the disk quota is full: free some space or write elsewhere",
+    errno.EROFS: "the file system is read-only: write elsewhere",
+    errno.EACCES: "permission denied: write where you may, or fix the permissions",
+    errno.EPERM: "permission denied: write where you may, or fix the permissions",
+    errno.EEXIST: "a file stands where a folder is needed: choose another path",
+    errno.ENOTDIR: "a file stands where a folder is needed: choose another path",
+    errno.EISDIR: "this is a folder, a file is needed: give a file name",
+    errno.ENOENT: "no such file or folder: check the path",
+}
+
+
+@app.callback()
+def _global_options(
+    debug: bool = typer.Option(False, "--debug", help="Show the traceback of an error."),
+) -> None:
+    _OPTIONS["debug"] = debug
+
+
+def describe_error(err: BaseException) -> str:
+    """The one line a user reads for ``err``."""
+    if isinstance(err, OSError) and err.errno is not None and err.strerror:
+        where = err.filename if err.filename is not None else "a file"
+        hint = OS_ERROR_HINTS.get(err.errno, err.strerror)
+        return f"{where}: {err.strerror} ({hint})"
+    text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+    return next((line for line in text.splitlines() if line.strip()), type(err).__name__)
+
+
+def _log_traceback() -> str:
+    """Append the current traceback to the error log; the log's path, or '' if unwritable."""
+    from sslnbv.files import error_log_path
+
+    path = error_log_path()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a") as fh:
+            fh.write(f"--- {datetime.datetime.now().isoformat()} {' '.join(sys.argv)}\n")
+            fh.write(traceback.format_exc())
+    except OSError:
+        return ""
+    return str(path)
+
+
+def _fail(err: BaseException, code: int) -> typer.Exit:
+    log = _log_traceback()
+    if _OPTIONS["debug"]:
+        traceback.print_exc()
+    line = describe_error(err)
+    if code != 2:
+        line = (f"internal error {type(err).__name__}: {line} (traceback in "
+                f"{log or 'no log: it is unwritable'}; --debug shows it)")
+    typer.echo(f"error: {line}", err=True)
+    return typer.Exit(code)
+
+
+def command(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Register ``fn`` as a command; errors end in one clear line (see the module doc)."""
+
+    @functools.wraps(fn)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except (typer.Exit, typer.Abort, KeyboardInterrupt):
+            raise
+        except USER_ERRORS as err:
+            raise _fail(err, 2) from None
+        except Exception as err:  # noqa: BLE001 - a bug: one line here, traceback logged
+            raise _fail(err, 1) from None
+
+    return app.command(fn.__name__.rstrip("_").replace("_", "-"))(run)
+
+
+def emit_json(obj: Any) -> None:
+    """The one JSON object of ``--json`` on stdout."""
+    sys.stdout.write(json.dumps(obj) + "\n")
