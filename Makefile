@@ -24,6 +24,9 @@ demo: setup
 
 test: setup
 	$(BIN)/ruff check src tests
+	# The CLI reference is generated (docs/cli.md); the docs site builds with no broken link.
+	$(BIN)/python scripts/cli_reference.py --check
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 	$(BIN)/pytest
 
 lint: setup
@@ -31,4 +34,4 @@ lint: setup
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) demo-out .pytest_cache
+	rm -rf $(VENV) demo-out .pytest_cache site
