@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 SYSLIBS := libusb-1.0-0 libgl1 libegl1 libgomp1
 
-.PHONY: setup demo test lint clean
+.PHONY: setup demo test check lint clean
 
 setup: $(STAMP)
 
@@ -24,10 +24,17 @@ demo: setup
 
 test: setup
 	$(BIN)/ruff check src tests
+	$(BIN)/mypy
 	# The CLI reference is generated (docs/cli.md); the docs site builds with no broken link.
 	$(BIN)/python scripts/cli_reference.py --check
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 	$(BIN)/pytest
+
+# The inner loop (about a minute): lint, types and the tests not marked slow.
+check: setup
+	$(BIN)/ruff check src tests
+	$(BIN)/mypy
+	$(BIN)/pytest -m "not slow" -x -q
 
 lint: setup
 	$(BIN)/ruff check src tests

@@ -289,8 +289,8 @@ def test_evaluate_with_move_cost_stopping_and_organ_weights(tmp_path):
 @pytest.mark.parametrize("option, message", [
     (("--organ-weights", "fruit"), "ORGAN=WEIGHT"),
     (("--organ-weights", "root=2"), "unknown organ"),
-    (("--move-cost", "-1"), ">= 0"),
-    (("--stop-gain-ratio", "-0.1"), ">= 0"),
+    (("--move-cost", "-1"), "--move-cost must be at least 0"),
+    (("--stop-gain-ratio", "-0.1"), "--stop-gain-ratio must be in [0.0, 1.0]"),
 ])
 def test_bad_beyond_protocol_options_give_one_clear_error(option, message, tmp_path):
     code, out = invoke("evaluate", "--planner", "random", "--plants", "toy", "--reps", "1",

@@ -7,8 +7,9 @@ from dataclasses import replace
 
 from sslnbv.evaluation import harness
 from sslnbv.evaluation.backends import LocalBackend
-from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
+from sslnbv.evaluation.crossval import EvalConfig, evaluate_planner, run_evaluation
 from sslnbv.evaluation.harness import read_runs_csv
+from sslnbv.ray_support import Execution
 
 
 def test_two_workers_give_the_cycles_of_one(tmp_path, small_s1, monkeypatch):
@@ -16,7 +17,7 @@ def test_two_workers_give_the_cycles_of_one(tmp_path, small_s1, monkeypatch):
     done = []
     summaries = {}
     for workers in (1, 2):
-        config = EvalConfig(plants=("toy",), reps=4, seed=3, workers=workers)
+        config = EvalConfig(plants=("toy",), reps=4, seed=3, execution=Execution(workers=workers))
         summaries[workers] = run_evaluation(small_s1, "random", tmp_path / str(workers),
                                             config, progress=lambda: done.append(1))
     assert len(done) == 8  # progress() once per cycle, in the pool too
@@ -37,7 +38,7 @@ def test_the_local_backend_runs_an_experiments_folds_in_their_own_processes():
 def test_a_rerun_runs_only_the_cycles_not_kept(tmp_path, small_s1):
     from sslnbv.evaluation.journal import JOURNAL_NAME
 
-    config = EvalConfig(plants=("toy",), reps=4, seed=3, workers=1)
+    config = EvalConfig(plants=("toy",), reps=4, seed=3, execution=Execution(workers=1))
     run_evaluation(small_s1, "random", tmp_path, config)
     first = (tmp_path / "runs.csv").read_text()
     journal = tmp_path / JOURNAL_NAME
@@ -48,19 +49,21 @@ def test_a_rerun_runs_only_the_cycles_not_kept(tmp_path, small_s1):
     run_evaluation(small_s1, "random", tmp_path, config, progress=lambda: ran.append(1))
     assert len(ran) == 2  # the torn record and the missing one
     assert _cycles(tmp_path / "runs.csv") == _cycles_text(first)
-    other = EvalConfig(plants=("toy",), reps=4, seed=4, workers=1)  # another job: afresh
-    run_evaluation(small_s1, "random", tmp_path, other, progress=lambda: ran.append(1))
+    other = {"plants": ("toy",), "reps": 4, "seed": 4, "workers": 1}  # another job: afresh
+    evaluate_planner(small_s1, "random", tmp_path, progress=lambda: ran.append(1), **other)
     assert len(ran) == 6
     for protocol in ({"move_cost_per_m": 0.5}, {"stop_gain_ratio": 0.5},
                      {"distance_budget_m": 1.0}, {"organ_weights": {"fruit": 5.0}}):
-        changed = replace(other, **protocol)  # another protocol: afresh
-        run_evaluation(small_s1, "random", tmp_path, changed, progress=lambda: ran.append(1))
+        changed = {**other, **protocol}  # another protocol: afresh
+        evaluate_planner(small_s1, "random", tmp_path, progress=lambda: ran.append(1),
+                         **changed)
         assert len(ran) == 10, protocol
-        run_evaluation(small_s1, "random", tmp_path, changed, progress=lambda: ran.append(1))
+        evaluate_planner(small_s1, "random", tmp_path, progress=lambda: ran.append(1),
+                         **changed)
         assert len(ran) == 10, protocol  # the same protocol again: nothing to run
         del ran[6:]
-    run_evaluation(small_s1, "random", tmp_path, replace(changed, redo=True),
-                   progress=lambda: ran.append(1))
+    evaluate_planner(small_s1, "random", tmp_path, progress=lambda: ran.append(1),
+                     redo=True, **changed)
     assert len(ran) == 10  # redo: the kept cycles are discarded
 
 
@@ -70,7 +73,7 @@ def test_a_rerun_with_more_folds_runs_only_the_new_fold(tmp_path, small_s1, toy_
     two = replace(small_s1, plants=tuple(toy_objs), folds=((toy_objs[0],), (toy_objs[1],)))
     ran = []
     for folds, new in (([1], 2), ([1, 2], 2), ([2], 0), ([1, 2], 0)):
-        config = EvalConfig(folds=folds, reps=2, seed=3, workers=1)
+        config = EvalConfig(folds=folds, reps=2, seed=3, execution=Execution(workers=1))
         run_evaluation(two, "random", tmp_path / "grown", config, progress=lambda: ran.append(1))
         assert len(ran) == new, folds  # fold 1 kept while fold 2 ran alone, and back
         ran.clear()
@@ -84,12 +87,12 @@ def test_a_rerun_with_more_folds_runs_only_the_new_fold(tmp_path, small_s1, toy_
 def test_a_resumed_run_keeps_what_a_record_holds(tmp_path, small_s1):
     """records.jsonl keeps distance, best gain and organ ratios: a rerun that reads every
     cycle back writes the runs.csv of the run that ran them (timing aside)."""
-    config = EvalConfig(plants=("toy",), reps=3, seed=5, workers=1, move_cost_per_m=0.2,
-                        stop_gain_ratio=0.3)
-    run_evaluation(small_s1, "voxel", tmp_path, config)
+    options = {"plants": ("toy",), "reps": 3, "seed": 5, "workers": 1,
+               "move_cost_per_m": 0.2, "stop_gain_ratio": 0.3}
+    evaluate_planner(small_s1, "voxel", tmp_path, **options)
     first = (tmp_path / "runs.csv").read_text()
     ran = []
-    run_evaluation(small_s1, "voxel", tmp_path, config, progress=lambda: ran.append(1))
+    evaluate_planner(small_s1, "voxel", tmp_path, progress=lambda: ran.append(1), **options)
     assert not ran and (tmp_path / "runs.csv").read_text() == first
 
 

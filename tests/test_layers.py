@@ -11,12 +11,12 @@ import sslnbv
 
 PACKAGE = Path(sslnbv.__file__).parent
 LAYERS = {
-    # helpers every layer may use: files, progress bars, the optional Ray engine, specs
-    "files": 0, "progress": 0, "ray_support": 0, "spec": 0,
-    "geometry": 1, "world": 2, "env": 3, "planners": 4, "learning": 5, "evaluation": 6,
+    # helpers every layer may use: specs, then files, progress bars, the optional Ray engine
+    "spec": 0, "files": 1, "progress": 1, "ray_support": 1,
+    "geometry": 2, "world": 3, "env": 4, "planners": 5, "learning": 6, "evaluation": 7,
     # side by side above the evaluation, never importing one another
-    "studies": 7, "bench": 7, "ros": 7,
-    "cli": 8, "__main__": 9,
+    "studies": 8, "bench": 8, "ros": 8,
+    "cli": 9, "__main__": 10,
 }
 
 

@@ -73,6 +73,6 @@ def test_bad_actor_settings_are_refused(tmp_path, actors, change, message):
 
 
 def test_resume_is_refused(tmp_path):
-    with pytest.raises(ValueError, match="not available with --actors"):
+    with pytest.raises(ValueError, match="not available with actors"):
         train_actors(ssl_config("tiny"), ActorConfig(1), fake_factory, tmp_path, 0,
                      resume=True, device=CPU)

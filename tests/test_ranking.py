@@ -31,8 +31,8 @@ def test_state_measures_of_perfect_reversed_and_flat_scores():
 
 
 def test_parse_planner_specs():
-    assert PlannerSpec.parse("voxel") == PlannerSpec("voxel")
-    spec = PlannerSpec.parse(" sslnbv@s1-fold1")
+    assert PlannerSpec("voxel").checkpoint is None
+    spec = PlannerSpec(" sslnbv@s1-fold1")
     assert spec == PlannerSpec("sslnbv", "s1-fold1") and spec.label == "sslnbv@s1-fold1"
 
 

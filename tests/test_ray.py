@@ -18,10 +18,11 @@ import ray.cloudpickle
 import torch
 
 from conftest import SMALL_CAMERA
-from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
+from sslnbv.evaluation.crossval import EvalConfig, evaluate_planner, run_evaluation
 from sslnbv.learning.checkpoint import load_checkpoint
 from sslnbv.planners import base
 from sslnbv.planners.simple import RandomPlanner
+from sslnbv.ray_support import Execution
 from sslnbv.world.scenarios import get_scenario
 
 
@@ -42,10 +43,10 @@ def cycles_of(out: Path) -> list[dict]:
 
 
 def test_ray_backend_gives_the_runs_of_the_local_one(ray_instance, tmp_path, small_s1):
-    config = EvalConfig(plants=("toy",), reps=4, seed=3, workers=1)
+    config = EvalConfig(plants=("toy",), reps=4, seed=3, execution=Execution(workers=1))
     local = run_evaluation(small_s1, "random", tmp_path / "local", config)
     on_ray = run_evaluation(small_s1, "random", tmp_path / "ray",
-                            replace(config, backend="ray"))
+                            replace(config, execution=Execution("ray", workers=1)))
     assert cycles_of(tmp_path / "ray") == cycles_of(tmp_path / "local")
     assert len(cycles_of(tmp_path / "ray")) == 4 * small_s1.n_views
     assert on_ray["recon_ratio_mean"] == local["recon_ratio_mean"]
@@ -53,10 +54,10 @@ def test_ray_backend_gives_the_runs_of_the_local_one(ray_instance, tmp_path, sma
 
 def test_ray_tasks_take_the_protocol_of_the_local_run(ray_instance, tmp_path, small_s1):
     """Movement cost and stop rule reach the cycles on Ray as they do here."""
-    config = EvalConfig(plants=("toy",), reps=2, seed=3, workers=1, move_cost_per_m=0.5,
-                        distance_budget_m=0.6)
-    run_evaluation(small_s1, "oracle", tmp_path / "local", config)
-    run_evaluation(small_s1, "oracle", tmp_path / "ray", replace(config, backend="ray"))
+    options = {"plants": ("toy",), "reps": 2, "seed": 3, "move_cost_per_m": 0.5,
+               "distance_budget_m": 0.6}
+    evaluate_planner(small_s1, "oracle", tmp_path / "local", workers=1, **options)
+    evaluate_planner(small_s1, "oracle", tmp_path / "ray", backend="ray", **options)
     assert cycles_of(tmp_path / "ray") == cycles_of(tmp_path / "local")
     assert len(cycles_of(tmp_path / "ray")) < 2 * small_s1.n_views  # the budget stopped them
     assert all(float(r["distance_m"]) <= 0.6 for r in cycles_of(tmp_path / "ray"))
@@ -80,9 +81,10 @@ class CrashOncePlanner(RandomPlanner):
 def test_a_killed_task_is_run_again(ray_instance, tmp_path, small_s1, monkeypatch):
     monkeypatch.setitem(base._REGISTRY, "crash-once", CrashOncePlanner)  # for this test only
     monkeypatch.setattr(CrashOncePlanner, "marker", tmp_path / "killed")
-    config = EvalConfig(plants=("toy",), reps=3, seed=5, workers=1)
+    config = EvalConfig(plants=("toy",), reps=3, seed=5, execution=Execution(workers=1))
     run_evaluation(small_s1, "random", tmp_path / "local", config)
-    run_evaluation(small_s1, "crash-once", tmp_path / "ray", replace(config, backend="ray"))
+    run_evaluation(small_s1, "crash-once", tmp_path / "ray",
+                   replace(config, execution=Execution("ray")))
     assert (tmp_path / "killed").exists()  # a worker died ...
     assert cycles_of(tmp_path / "ray") == cycles_of(tmp_path / "local")  # ... nothing lost
 
@@ -97,11 +99,11 @@ def test_one_ray_actor_trains_the_sequential_network(ray_instance, tmp_path):
     ray.cloudpickle.register_pickle_by_value(test_learning_fakes)  # the actors' plants
     cfg, cpu = ssl_config("tiny", iterations=12), torch.device("cpu")
     seq = train_sslnbv(cfg, fake_factory, tmp_path / "seq", rng_seed=1, device=cpu)
-    one = train_actors(cfg, ActorConfig(1, backend="ray"), fake_factory, tmp_path / "k1", 1,
-                       device=cpu)
+    one = train_actors(cfg, ActorConfig(1, execution=Execution("ray")), fake_factory,
+                       tmp_path / "k1", 1, device=cpu)
     a, b = (load_checkpoint(path)["model"] for path in (seq, one))
     assert all(torch.equal(a[k], b[k]) for k in a)
-    train_actors(cfg, ActorConfig(2, backend="ray"), fake_factory, tmp_path / "k2", 1,
+    train_actors(cfg, ActorConfig(2, execution=Execution("ray")), fake_factory, tmp_path / "k2", 1,
                  device=cpu)
     with open(tmp_path / "k2" / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
@@ -119,7 +121,7 @@ def test_an_experiment_on_ray_gives_the_local_results(ray_instance, tmp_path, to
                     folds=((toy_objs[0],), (toy_objs[1],)))
     for backend in ("local", "ray"):
         experiment.run_experiment("s1", tmp_path / backend, "tiny", scenario=world,
-                                  workers=1, backend=backend)
+                                  execution=Execution(backend, workers=1))
     for planner in budget.baselines:
         assert cycles_of(tmp_path / "ray" / "eval" / planner) == \
             cycles_of(tmp_path / "local" / "eval" / planner)
@@ -145,7 +147,7 @@ def test_a_sweep_on_ray_gives_one_table_against_its_baseline(ray_instance, tmp_p
     world = replace(get_scenario("s1"), camera=SMALL_CAMERA, plants=tuple(toy_objs),
                     folds=((toy_objs[0],), (toy_objs[1],)))
     spec = read_spec(spec_file)
-    table = run_sweep(spec, tmp_path / "out", "ray", scenarios={"s1": world})
+    table = run_sweep(spec, tmp_path / "out", Execution("ray"), scenarios={"s1": world})
     rows = [line for line in table.read_text().splitlines() if line.startswith("| s1 |")]
     assert len(rows) == 4  # 2 methods x 2 seeds
     assert sum("(reference)" in r for r in rows) == 2  # random, once per seed

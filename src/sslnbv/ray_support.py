@@ -8,7 +8,10 @@ one line saying what to install.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
+
+from sslnbv.spec import Spec, option
 
 INSTALL_HINT = "pip install -e '.[ray]' (or pip install 'sslnbv[ray]')"
 BACKENDS = ("local", "ray")
@@ -21,7 +24,7 @@ def import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise ValueError(f"--backend ray needs Ray, which is not installed: "
+        raise ValueError(f"the ray backend needs Ray, which is not installed: "
                           f"{INSTALL_HINT}") from None
     return ray
 
@@ -43,6 +46,25 @@ def init_ray(address: str | None = None) -> Any:
 def check_backend(name: str) -> None:
     """Fail before any work on an unknown backend, or on ``ray`` where it is missing."""
     if name not in BACKENDS:
-        raise ValueError(f"--backend must be one of {', '.join(BACKENDS)}, got {name!r}")
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {name!r}")
     if name == "ray":
         import_ray()
+
+
+@dataclass(frozen=True)
+class Execution(Spec):
+    """Where the work runs: worker processes here, or Ray on a cluster. The results are the
+    same either way; only the order in which cycles finish differs."""
+
+    backend: str = option("local", choices=BACKENDS)
+    """Where it runs: local (worker processes here) or ray (Ray tasks and actors; pip
+    install -e '.[ray]')."""
+    workers: int = option(0, low=0)
+    """Worker processes of the local backend (0: all cores)."""
+    ray_address: str | None = None
+    """The Ray cluster to join, HOST:PORT or auto (the one `ray start` runs here); default
+    RAY_ADDRESS, else a new local instance."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_backend(self.backend)

@@ -23,7 +23,8 @@ import functools
 import inspect
 import math
 import textwrap
-from collections.abc import Callable, Iterable
+import typing
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import MISSING, Field
 from typing import Any
 
@@ -68,6 +69,9 @@ class Spec:
     """Base of a frozen spec dataclass: its fields are checked on construction."""
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            if isinstance(getattr(self, f.name), list):  # TOML and JSON give lists
+                object.__setattr__(self, f.name, tuple(getattr(self, f.name)))
         check_fields(self)
 
 
@@ -147,3 +151,48 @@ def _plain(value: Any) -> Any:
     if value is None or isinstance(value, bool | int | float | str | dict):
         return value
     return str(value)
+
+
+def flat_fields(cls: type) -> list[tuple[tuple[str, ...], Field]]:
+    """Every field of spec ``cls`` by its path, a nested spec's fields in its place."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        kind = hints[f.name]
+        if isinstance(kind, type) and issubclass(kind, Spec):
+            out += [((f.name, *path), g) for path, g in flat_fields(kind)]
+        else:
+            out.append(((f.name,), f))
+    return out
+
+
+def build_specs(classes: Sequence[type], values: dict[str, Any]) -> tuple[Any, ...]:
+    """One instance of each spec of ``classes`` from flat keyword ``values``: each key is
+    a field of one of them, a nested spec's fields named alone (``workers``, not
+    ``execution.workers``). Raises ValueError on a key no class has."""
+    nested: list[dict[str, Any]] = [{} for _ in classes]
+    left = dict(values)
+    for target, cls in zip(nested, classes, strict=True):
+        for f in dataclasses.fields(cls):  # a field given whole, a nested spec too
+            if f.name in left:
+                target[f.name] = left.pop(f.name)
+        for path, f in flat_fields(cls):
+            if len(path) > 1 and f.name in left:
+                node = target
+                for part in path[:-1]:
+                    if not isinstance(node.setdefault(part, {}), dict):
+                        raise ValueError(f"{part} is given whole and {f.name} beside it: "
+                                         f"give one")
+                    node = node[part]
+                node[f.name] = left.pop(f.name)
+    if left:
+        names = sorted(f.name for cls in classes for _, f in flat_fields(cls))
+        raise ValueError(f"unknown option(s) {', '.join(sorted(left))}; valid: "
+                         f"{', '.join(names)}")
+    return tuple(_build(cls, v) for cls, v in zip(classes, nested, strict=True))
+
+
+def _build(cls: type, values: dict[str, Any]) -> Any:
+    hints = typing.get_type_hints(cls)
+    return cls(**{k: _build(hints[k], v) if isinstance(v, dict) and isinstance(hints[k], type)
+                  and issubclass(hints[k], Spec) else v for k, v in values.items()})

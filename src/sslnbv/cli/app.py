@@ -17,8 +17,32 @@ from collections.abc import Callable
 from typing import Any
 
 import typer
+import typer.core
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+try:  # Typer vendors Click in its recent releases; older ones use Click itself
+    from typer._click import exceptions as click_errors
+except ImportError:  # pragma: no cover - depends on the Typer release
+    from click import exceptions as click_errors  # type: ignore[no-redef]
+
+
+class OneLineErrors(typer.core.TyperGroup):
+    """A bad flag or value ends in one line and exit code 2, like every user error here."""
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            code = super().main(*args, **{**kwargs, "standalone_mode": False})
+        except click_errors.NoArgsIsHelpError as err:
+            err.show()
+            sys.exit(err.exit_code)
+        except click_errors.ClickException as err:
+            typer.echo(f"error: {err.format_message()}", err=True)
+            sys.exit(err.exit_code)
+        except typer.Abort:
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)  # typer.Exit(code) returns its code
+
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, cls=OneLineErrors,
                   help="SSL-NBV: self-supervised next-best-view planning for 3D plant "
                        "reconstruction.")
 
@@ -82,6 +106,16 @@ def _fail(err: BaseException, code: int) -> typer.Exit:
     return typer.Exit(code)
 
 
+def _in_flag_terms(err: BaseException, params: dict[str, Any]) -> BaseException:
+    """A library error that opens with one of the command's parameters (``views 33 out
+    of range``) as the user typed it (``--views 33 out of range``)."""
+    text = describe_error(err)
+    for name in params:
+        if text.startswith(f"{name} "):
+            return ValueError(f"--{name.replace('_', '-')} {text[len(name) + 1:]}")
+    return err
+
+
 def command(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Register ``fn`` as a command; errors end in one clear line (see the module doc)."""
 
@@ -92,7 +126,7 @@ def command(fn: Callable[..., Any]) -> Callable[..., Any]:
         except (typer.Exit, typer.Abort, KeyboardInterrupt):
             raise
         except USER_ERRORS as err:
-            raise _fail(err, 2) from None
+            raise _fail(_in_flag_terms(err, kwargs), 2) from None
         except Exception as err:  # noqa: BLE001 - a bug: one line here, traceback logged
             raise _fail(err, 1) from None
 

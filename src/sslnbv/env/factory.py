@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sslnbv.env.cycle import ReconstructionCycle, organ_weight_table
+from sslnbv.env.cycle import CycleState, ReconstructionCycle, organ_weight_table
 from sslnbv.geometry.metrics import get_label
 from sslnbv.world.ground_truth import ground_truth_cloud, ground_truth_organs
 from sslnbv.world.mesh import PlantMesh
+from sslnbv.world.meshfile import UNIT_SCALE_M
 from sslnbv.world.plants import plant_label
 from sslnbv.world.robot import Sensor, SensorSource, load_sensor
 from sslnbv.world.scenarios import Placement, Scenario
@@ -53,6 +54,9 @@ class CycleFactory:
             raise ValueError("a cycle factory needs at least one plant")
         get_label(self.label)  # an unknown label fails here, before any plant is built
         organ_weight_table(self.organ_weights)  # and so does an unknown organ
+        if self.units is not None and self.units not in UNIT_SCALE_M:
+            raise ValueError(f"units must be one of {', '.join(UNIT_SCALE_M)}, got "
+                             f"{self.units!r}")
         if isinstance(self.sensor, str):
             self.sensor = load_sensor(self.sensor, self.scenario)
 
@@ -134,3 +138,47 @@ def dataset_placements(root: Path, plant: str) -> list[str]:
     if not found:
         raise FileNotFoundError(f"dataset {root} has no captures of plant {plant!r}")
     return found
+
+
+def scan_views(scenario: Scenario, plant: str, views: list[int],
+               pose: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
+               units: str | None = None, sensor: str | None = None) -> CycleState:
+    """One cycle of ``plant`` through ``views`` in order (``sslnbv scan``): the plant
+    moved by ``pose`` = (dx m, dy m, theta deg) from the scenario's base; its state."""
+    if not views:
+        raise ValueError("views needs at least one view index")
+    bad = [v for v in views if not 0 <= v < scenario.n_candidates]
+    if bad:
+        raise ValueError(f"views {','.join(map(str, bad))} out of range: the scenario has "
+                         f"views 0..{scenario.n_candidates - 1}")
+    base = np.asarray(scenario.plant_base_m)
+    placement = Placement((base[0] + pose[0], base[1] + pose[1], base[2]), pose[2])
+    factory = CycleFactory(scenario, (plant,), units=units, sensor=sensor)
+    factory.check_plants(placement)
+    cycle = factory.simulate(plant, placement, np.random.default_rng(seed))
+    state = cycle.reset(views[0])
+    for v in views[1:]:
+        state = cycle.step(v)
+    return state
+
+
+def collect_plants(scenario: Scenario, plants: tuple[str, ...], out_dir: Path, poses: int = 4,
+                   seed: int = 0, units: str | None = None) -> int:
+    """Write the dataset ``out_dir`` of every candidate view of ``poses`` random poses of
+    each plant (``sslnbv collect``); the number of plant poses."""
+    from sslnbv.files import held_directory
+    from sslnbv.progress import progress_bar
+    from sslnbv.world.dataset import collect_dataset, default_placements
+
+    rng = np.random.default_rng(seed)
+    factory = CycleFactory(scenario, plants, units=units)
+    with held_directory(out_dir):
+        factory.check_plants()
+        sources = {}
+        for plant in factory.plants:
+            name = Path(plant).stem if Path(plant).suffix else plant
+            for placement in default_placements(scenario, poses, rng):
+                sources[(name, placement.label())] = factory.source(plant, placement, rng)
+        with progress_bar("collecting views", len(sources) * scenario.n_candidates) as bar:
+            collect_dataset(out_dir, scenario, sources, progress=bar)
+    return len(sources)

@@ -16,7 +16,7 @@ from multiprocessing import get_context
 from typing import Any, Protocol
 
 from sslnbv.evaluation.harness import Done, EpisodeBatch, one_thread, run_batches
-from sslnbv.ray_support import check_backend
+from sslnbv.ray_support import Execution
 
 
 class Backend(Protocol):
@@ -57,13 +57,10 @@ def _call(fn: Callable[..., Any], args: tuple) -> Any:
     return fn(*args)
 
 
-def get_backend(name: str = "local", workers: int | None = None,
-                ray_address: str | None = None) -> Backend:
-    """The backend ``name`` (:data:`~sslnbv.ray_support.BACKENDS`); ``workers`` sizes the
-    local pool, ``ray_address`` names the Ray cluster (default: a local instance)."""
-    check_backend(name)
-    if name == "ray":
+def get_backend(execution: Execution) -> Backend:
+    """The backend of ``execution``: a local pool of its workers, or its Ray cluster."""
+    if execution.backend == "ray":
         from sslnbv.evaluation.ray_backend import RayBackend
 
-        return RayBackend(ray_address)
-    return LocalBackend(workers)
+        return RayBackend(execution.ray_address)
+    return LocalBackend(execution.workers or None)

@@ -12,6 +12,7 @@ training runs give them (``runs/f{fold}-sslnbv``: fold K's cycles are read from
 from __future__ import annotations
 
 import glob
+import json
 import re
 from pathlib import Path
 
@@ -174,3 +175,23 @@ def comparison_markdown(rows: list[dict], against_name: str, what: str = "R",
                      f"{used} |")
     return "\n".join(lines) + "\n\nDifferences are paired over the same cycles; p: two-sided " \
         "paired t-test.\n"
+
+
+def plot_comparison(rows: list[dict], first_dir: Path, out: Path, title: str | None = None,
+                    distance: bool = False, column: str = "recon_ratio") -> Path:
+    """Fig. 7 of :func:`comparison_rows`' ``rows`` in ``out``: R against views, and with
+    ``distance`` also against the camera's travel; ``column``: another runs.csv curve."""
+    from sslnbv.evaluation.figures import plot_recon_and_distance, plot_recon_curves
+
+    if distance and column != "recon_ratio":
+        raise ValueError("the distance figure plots R itself; plot another column alone")
+    if distance and any(r["travel"] is None for r in rows):
+        raise ValueError("the distance figure needs runs.csv files with a distance_m column: "
+                         "evaluate again with this sslnbv")
+    if title is None and column != "recon_ratio":
+        title = f"{column}, mean and 95 % CI over the cycles that have it"
+    summary = first_fold_dir(first_dir) / "summary.json"
+    scenario = json.loads(summary.read_text()).get("scenario", "") if summary.is_file() else ""
+    summaries = [{**r["summary"], **(r["travel"] or {}), "label": r["name"],
+                  "scenario": scenario} for r in rows]
+    return (plot_recon_and_distance if distance else plot_recon_curves)(summaries, out, title)

@@ -20,8 +20,10 @@ from sslnbv.evaluation.harness import (
     write_results,
 )
 from sslnbv.evaluation.journal import JOURNAL_NAME, Journal
-from sslnbv.learning.checkpoint import checkpoint_label, load_checkpoint
-from sslnbv.planners.base import check_planner
+from sslnbv.learning.checkpoint import checkpoint_label, checkpoint_meta
+from sslnbv.planners.base import PlannerSpec, check_planner
+from sslnbv.ray_support import Execution
+from sslnbv.spec import Spec, build_specs, option, recorded
 from sslnbv.world.dataset import read_dataset_meta
 from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Scenario
@@ -37,70 +39,70 @@ def fold_sets(scenario: Scenario, folds: Sequence[int] | None,
     return {k: scenario.test_plants(k) for k in chosen}
 
 
+def _ints(text: str) -> tuple[int, ...]:
+    return tuple(int(t) for t in _items(text))
+
+
+def _items(text: str) -> tuple[str, ...]:
+    return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+def organ_weights(text: str) -> dict[str, float]:
+    """``fruit=5,flower=2`` -> ``{"fruit": 5.0, "flower": 2.0}``."""
+    weights = {}
+    for item in _items(text):
+        organ, _, value = item.partition("=")
+        try:
+            weights[organ.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"organ weights are ORGAN=WEIGHT pairs, e.g. fruit=5,flower=2; "
+                             f"got {item!r}") from None
+    return weights
+
+
 @dataclass(frozen=True)
-class EvalConfig:
-    """What ``sslnbv evaluate`` runs besides the scenario and the planner.
+class EvalConfig(Spec):
+    """The protocol of an evaluation besides the scenario and the planner (sections
+    2.2.1, 2.2.2, 2.3.1): which cycles, what they measure, where they run.
 
-    ``checkpoint`` may contain ``{fold}``: each fold then loads its own network, trained
-    without its test plants. ``label`` is the IG label the cycles measure (``runs.csv``
-    column ``label``) and the one ``ig-oracle`` maximises; default: the checkpoint's
-    training label, else Eq. 2's ``share``. ``sensor``: a robot driver's
-    ``module:factory`` (:mod:`sslnbv.world.robot`) capturing the views, in one process.
     A checkpoint trained on one of its fold's test plants is refused unless
-    ``allow_seen_plants`` (a deliberate check on training plants).
-
-    The last four fields go beyond the paper's protocol (its section 4.2): their defaults
-    are the paper's (no movement cost, n views a cycle, every point counted alike).
+    ``allow_seen_plants`` (a deliberate check on training plants). The stopping rules and
+    ``organ_weights`` go beyond the paper's protocol (its section 4.2): their defaults
+    are the paper's (n views a cycle, every point counted alike).
     """
 
-    checkpoint: Path | None = None
-    """Checkpoint of a learned planner."""
-    folds: Sequence[int] | None = None
-    """The folds to run (default: all of the scenario's)."""
-    reps: int = 50
+    folds: tuple[int, ...] | None = option(None, low=1, parse=_ints)
+    """Folds to run, e.g. 1,3 (default: all of the scenario's)."""
+    reps: int = option(50, low=1)
     """Cycles per fold."""
-    plants: tuple[str, ...] | None = None
-    """Test plants instead of the folds' (one fold of these)."""
-    dataset: Path | None = None
+    plants: tuple[str, ...] | None = option(None, parse=_items)
+    """Test plants instead of the folds' (ids or mesh files): one fold of these."""
+    dataset: Path | None = option(None, record="both")
     """Replay this pre-collected dataset instead of simulating."""
-    seed: int = 0
-    """Seed of the episodes: poses and start views, paired across planners."""
-    workers: int | None = None
-    """Worker processes (default: all cores)."""
-    units: str | None = None
+    seed: int = option(0, low=0, record="both")
+    """Seed of the episodes: plant poses and start views, paired across planners."""
+    units: str | None = option(None, choices=("m", "mm"), record="key")
     """m or mm, where a mesh file does not say."""
-    label: str | None = None
-    """The IG label measured (see above)."""
-    sensor: str | None = None
-    """A robot driver instead of the simulator."""
+    label: str | None = option(None, record="key")
+    """IG label the cycles measure (runs.csv column label) and ig-oracle maximises: share
+    (Eq. 2), count, log_count, growth; default: the checkpoint's, else share."""
+    sensor: str | None = option(None, record="key")
+    """A robot instead of the simulator: module:factory or file.py:factory, factory
+    (scenario) -> a driver with move_to(pose) and capture() (docs: sensor.md)."""
     allow_seen_plants: bool = False
-    """Evaluate a checkpoint on plants it was trained on (see above)."""
-    device: str | None = None
-    """Torch device of a planner that takes one (the learned ones, Voxel-NBV's); default
-    the planner's own choice (a CUDA GPU where there is one)."""
-    move_cost_per_m: float = 0.0
-    """lambda: a scoring planner's utility is its gain (over the best one) minus lambda x
-    the camera's path length in m (:func:`~sslnbv.planners.base.movement_utility`)."""
-    stop_gain_ratio: float | None = None
-    """End a cycle when the best gain falls under this share of the cycle's peak best
-    gain so far (:class:`~sslnbv.evaluation.harness.StopRule`)."""
-    distance_budget_m: float | None = None
-    """End a cycle rather than move the camera past this path length."""
-    organ_weights: dict[str, float] | None = None
-    """Weight of a captured point in the IG label by its organ, e.g. ``{"fruit": 5}``
-    (others 1): what ``ig-oracle`` maximises (and the ``label`` column measures)."""
-    votes: int = 1
-    """A learned planner's prediction averaged over this many turns of the world on a
-    full-cylinder view set (:class:`~sslnbv.learning.planner.LearnedPlanner`)."""
-    mirror: bool = False
-    """Each of a learned planner's votes also predicts on the mirrored world (S1, S2)."""
-    backend: str = "local"
-    """Where the cycles run: ``local`` (a process pool of ``workers``) or ``ray`` (a Ray
-    task each, :mod:`sslnbv.evaluation.ray_backend`); the results are the same."""
-    ray_address: str | None = None
-    """The Ray cluster of ``backend="ray"`` (``HOST:PORT`` or ``auto``; default: a local
-    instance)."""
-    redo: bool = False
+    """Evaluate a checkpoint on plants it was trained on (refused otherwise)."""
+    stop_gain_ratio: float | None = option(None, low=0.0, high=1.0, record="both")
+    """End a cycle early when the planner's best gain falls under this share of the
+    cycle's peak (e.g. 0.8; :class:`~sslnbv.evaluation.harness.StopRule`)."""
+    distance_budget_m: float | None = option(None, low=0.0, flag="distance-budget",
+                                             record="both")
+    """End a cycle rather than move the camera past this path length (m)."""
+    organ_weights: dict[str, float] | None = option(None, parse=organ_weights, record="both")
+    """Weight captured points by organ in the IG label, e.g. fruit=5 (others 1; what
+    ig-oracle maximises)."""
+    execution: Execution = option(default_factory=Execution)
+    """Where the cycles run."""
+    redo: bool = option(False, cli=False)
     """Discard the cycles kept in the output directory (``records.jsonl``) and run them
     all again, even where they answer the same question (``sslnbv experiment --force``)."""
 
@@ -112,11 +114,15 @@ class EvalConfig:
 def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,
                      compare: list[Path] | None = None,
                      progress: Callable[[], None] | None = None, **options: Any) -> dict:
-    """:func:`run_evaluation` with the fields of :class:`EvalConfig` as keywords."""
-    return run_evaluation(scenario, planner, out_dir, EvalConfig(**options), compare, progress)
+    """:func:`run_evaluation` with the fields of :class:`~sslnbv.planners.base.PlannerSpec`
+    and :class:`EvalConfig` (its :class:`~sslnbv.ray_support.Execution` included) as
+    keywords."""
+    spec, config = build_specs((PlannerSpec, EvalConfig), {"name": planner, **options})
+    return run_evaluation(scenario, spec, out_dir, config, compare, progress)
 
 
-def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: EvalConfig,
+def run_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: Path,
+                   config: EvalConfig,
                    compare: list[Path] | None = None,
                    progress: Callable[[], None] | None = None) -> dict:
     """Run ``config.reps`` cycles per fold and write the results (``summary.json``,
@@ -125,7 +131,7 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
     a progress bar). Cycles are kept as they finish (:mod:`~sslnbv.evaluation.journal`):
     a rerun into ``out_dir`` runs only the ones missing."""
     job = prepare_evaluation(scenario, planner, out_dir, config)
-    run_jobs([job], config, f"{planner} on {scenario.name}", progress)
+    run_jobs([job], config, f"{job.planner.name} on {scenario.name}", progress)
     summary = finish_evaluation(job)
     if compare:
         from sslnbv.evaluation.figures import plot_recon_curves
@@ -139,7 +145,7 @@ class EvalJob:
     """One planner's evaluation, prepared: its episodes in batches, and what is done."""
 
     scenario: Scenario
-    planner: str
+    planner: PlannerSpec
     out_dir: Path
     config: EvalConfig
     sets: dict[int, tuple[str, ...]]
@@ -152,21 +158,22 @@ class EvalJob:
     """Wall time of its cycles: with other jobs interleaved, the share that ended in its."""
 
 
-def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
+def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: Path,
                        config: EvalConfig) -> EvalJob:
     """Check everything and plan the episodes of :func:`run_evaluation`, running none."""
-    check_planner(planner)
+    planner = PlannerSpec(planner) if isinstance(planner, str) else planner
+    check_planner(planner.name)
     if config.dataset is not None:
         read_dataset_meta(config.dataset)  # fails clearly when it is not a dataset
     sets = fold_sets(scenario, config.folds, config.plants)
     all_plants = tuple(sorted({p for s in sets.values() for p in s}))
-    if config.checkpoint and not config.allow_seen_plants:
+    if planner.checkpoint and not config.allow_seen_plants:
         for fold, test in sets.items():
-            check_unseen(_fold_checkpoint(config, fold), test)
+            check_unseen(_fold_checkpoint(planner, fold), test)
     label = config.label
     if label is None:
-        label = (checkpoint_label(_fold_checkpoint(config, next(iter(sets))))
-                 if config.checkpoint else "share")
+        label = (checkpoint_label(_fold_checkpoint(planner, next(iter(sets))))
+                 if planner.checkpoint else "share")
     stop = config.stop  # bad values fail here, before any work
     factory = CycleFactory(scenario, all_plants, dataset=config.dataset, units=config.units,
                            label=label, sensor=config.sensor, organ_weights=config.organ_weights)
@@ -176,48 +183,32 @@ def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
     if config.redo and journal_path.is_file():
         journal_path.unlink()
     journal = Journal(Path(out_dir), _job_key(scenario, planner, config, label),
-                      _fold_keys(config, sets))
+                      _fold_keys(planner, sets))
     batches = []
     for fold in sets:
         todo = [e for e in episodes if e.fold == fold and e not in journal.done]
         if todo:
-            batches.append(EpisodeBatch(factory, planner, todo, _planner_kwargs(config, fold),
+            batches.append(EpisodeBatch(factory, planner.name, todo, planner.kwargs(fold),
                                         stop))
     return EvalJob(scenario, planner, Path(out_dir), config, sets, label, episodes, batches,
                    journal)
 
 
-def _planner_kwargs(config: EvalConfig, fold: int) -> dict[str, Any]:
-    kwargs: dict[str, Any] = ({"checkpoint": _fold_checkpoint(config, fold),
-                               "votes": config.votes, "mirror": config.mirror}
-                              if config.checkpoint else {})
-    if config.device is not None:
-        kwargs["device"] = config.device
-    kwargs["move_cost_per_m"] = config.move_cost_per_m
-    return kwargs
-
-
-def _job_key(scenario: Scenario, planner: str, config: EvalConfig,
+def _job_key(scenario: Scenario, planner: PlannerSpec, config: EvalConfig,
              label: str) -> dict[str, Any]:
-    """What fixes the records of every fold of a job: a rerun that differs in any of it
-    starts afresh."""
+    """What fixes the records of every fold of a job (the fields recorded as ``key``):
+    a rerun that differs in any of it starts afresh."""
     world = hashlib.sha256(repr(scenario).encode()).hexdigest()
     from sslnbv.learning.train import git_commit
 
-    return {"scenario": world, "code": git_commit(), "planner": planner, "label": label,
-            "seed": config.seed, "dataset": str(config.dataset), "units": config.units,
-            "device": config.device, "sensor": config.sensor,
-            "move_cost_per_m": config.move_cost_per_m,
-            "stop_gain_ratio": config.stop_gain_ratio,
-            "distance_budget_m": config.distance_budget_m,
-            "organ_weights": config.organ_weights, "votes": config.votes,
-            "mirror": config.mirror}
+    return {"scenario": world, "code": git_commit(), **recorded(planner, "key"),
+            **recorded(config, "key"), "label": label}
 
 
-def _fold_keys(config: EvalConfig, sets: dict[int, tuple[str, ...]]) -> dict[int, Any]:
+def _fold_keys(planner: PlannerSpec, sets: dict[int, tuple[str, ...]]) -> dict[int, Any]:
     """What fixes one fold's records: its test plants and its checkpoint's checksum."""
-    return {k: {"plants": list(plants), "checkpoint": _checksum(_fold_checkpoint(config, k))
-                if config.checkpoint else None} for k, plants in sets.items()}
+    return {k: {"plants": list(plants), "checkpoint": _checksum(_fold_checkpoint(planner, k))
+                if planner.checkpoint else None} for k, plants in sets.items()}
 
 
 def _checksum(path: Path) -> str:
@@ -233,7 +224,7 @@ def run_jobs(jobs: list[EvalJob], config: EvalConfig, description: str,
     from sslnbv.progress import progress_bar
 
     batches = [(job, b) for job in jobs for b in job.batches]
-    backend = get_backend(config.backend, config.workers, config.ray_address)
+    backend = get_backend(config.execution)
     clock = [time.perf_counter()]
     with progress_bar(description, sum(len(b.episodes) for _, b in batches)) as bar:
         def done(i: int, record: CycleRecord) -> None:
@@ -248,28 +239,21 @@ def run_jobs(jobs: list[EvalJob], config: EvalConfig, description: str,
 
 def finish_evaluation(job: EvalJob) -> dict:
     """Write the results of a job whose cycles are all done; its summary."""
-    config = job.config
     records = [job.journal.done[e] for e in job.episodes]
     extra = {"folds": list(job.sets), "test_plants": [list(s) for s in job.sets.values()],
-             "wall_time_s": round(job.wall_time_s, 2), "seed": config.seed,
-             "checkpoint": str(config.checkpoint) if config.checkpoint else None,
-             "ig_label": job.label, "dataset": str(config.dataset) if config.dataset else None,
-             "move_cost_per_m": config.move_cost_per_m,
-             "stop_gain_ratio": config.stop_gain_ratio,
-             "distance_budget_m": config.distance_budget_m,
-             "organ_weights": config.organ_weights, "votes": config.votes,
-             "mirror": config.mirror}
-    return write_results(job.out_dir, records, job.scenario.name, job.planner, extra)
+             "wall_time_s": round(job.wall_time_s, 2), "ig_label": job.label,
+             **recorded(job.planner, "summary"), **recorded(job.config, "summary")}
+    return write_results(job.out_dir, records, job.scenario.name, job.planner.name, extra)
 
 
-def _fold_checkpoint(config: EvalConfig, fold: int) -> Path:
-    return Path(str(config.checkpoint).format(fold=fold))
+def _fold_checkpoint(planner: PlannerSpec, fold: int) -> Path:
+    return Path(planner.fold_checkpoint(fold) or "")
 
 
 def check_unseen(checkpoint: Path, test_plants: tuple[str, ...]) -> None:
     """Refuse a checkpoint whose network saw one of ``test_plants`` in training (its
     provenance; checkpoints without one cannot be checked)."""
-    seen = set(load_checkpoint(checkpoint).get("provenance", {}).get("plants_seen", []))
+    seen = checkpoint_meta(checkpoint).plants_seen
     overlap = sorted(seen & {plant_label(p) for p in test_plants})
     if overlap:
         raise ValueError(f"{checkpoint} was trained on {', '.join(overlap)}, a test plant "

@@ -23,7 +23,6 @@ A few states are enough to compare IG predictors without running whole evaluatio
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,33 +32,11 @@ from sslnbv.env import CycleState
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import plan_episodes
 from sslnbv.evaluation.stats import mean_ci95
-from sslnbv.planners.base import Planner, make_planner
+from sslnbv.planners.base import Planner, PlannerSpec
 from sslnbv.world.scenarios import Scenario
 
 METRICS = ("spearman", "top1", "top3", "gain_ratio")
 """The per-state measures, in table order."""
-
-
-@dataclass(frozen=True)
-class PlannerSpec:
-    """A planner to rank: its registry name, a checkpoint where it needs one, a label."""
-
-    name: str
-    checkpoint: str | None = None
-
-    @classmethod
-    def parse(cls, text: str) -> PlannerSpec:
-        """``voxel`` or ``sslnbv@CHECKPOINT`` (a path or a shipped network's name)."""
-        name, _, checkpoint = text.strip().partition("@")
-        return cls(name, checkpoint or None)
-
-    @property
-    def label(self) -> str:
-        return f"{self.name}@{self.checkpoint}" if self.checkpoint else self.name
-
-    def build(self) -> Planner:
-        kwargs = {"checkpoint": self.checkpoint} if self.checkpoint else {}
-        return make_planner(self.name, **kwargs)
 
 
 def state_measures(scores: np.ndarray, truth: np.ndarray) -> dict[str, float]:
@@ -97,8 +74,8 @@ def ranking_quality(scenario: Scenario, specs: Sequence[PlannerSpec], fold: int,
     test = scenario.test_plants(fold)
     for spec in specs:
         if spec.checkpoint:
-            check_unseen(Path(spec.checkpoint), test)
-    planners = [spec.build() for spec in specs]
+            check_unseen(Path(spec.fold_checkpoint(fold) or ""), test)
+    planners = [spec.build(fold) for spec in specs]
     factory = CycleFactory(scenario, test, label="count")
     steps = steps or scenario.n_views - 1
     rows: dict[str, list[dict[str, float]]] = {spec.label: [] for spec in specs}
@@ -142,3 +119,16 @@ def ranking_markdown(result: dict) -> list[str]:
               f"{result['steps']} random views (seed {result['seed']}); truth: the count of "
               "new points of every unvisited view."]
     return lines
+
+
+def write_ranking(result: dict, out_dir: Path | None = None) -> str:
+    """The markdown table of ``result``; also ``ranking.json`` and ``ranking.md`` in
+    ``out_dir`` when given."""
+    import json
+
+    table = "\n".join(ranking_markdown(result)) + "\n"
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "ranking.json").write_text(json.dumps(result, indent=1))
+        (out_dir / "ranking.md").write_text(table)
+    return table

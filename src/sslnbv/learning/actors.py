@@ -49,7 +49,8 @@ from sslnbv.learning.trainer import (
     evaluate_cycles,
     make_rngs,
 )
-from sslnbv.ray_support import check_backend
+from sslnbv.ray_support import Execution
+from sslnbv.spec import Spec, option
 
 ACTOR_COLUMNS = (*METRIC_COLUMNS, "actor", "staleness")
 """``metrics.csv`` of the k-actor mode: the sequential columns, the actor that chose the
@@ -57,18 +58,17 @@ sample and the staleness of the weights it was chosen with (in Adam steps)."""
 
 
 @dataclass(frozen=True)
-class ActorConfig:
+class ActorConfig(Spec):
     """How many robots feed the learner, and how often they get its weights."""
 
-    actors: int = 1
-    """k: experience actors, each with its own simulated plant and copy of the weights."""
-    sync_every: int = 1
+    actors: int = option(1, low=0)
+    """k robots, each with its own simulated plant and copy of the weights, feeding one
+    learner (0: the sequential loop; 1 is the same run through the actor machinery)."""
+    sync_every: int = option(1, low=1)
     """Rounds (one motion of every actor) between refreshes of the actors' weights."""
-    backend: str = "local"
-    """``local``: the actors take turns in this process; ``ray``: one Ray actor each,
-    in parallel (:mod:`sslnbv.ray_support`)."""
-    ray_address: str | None = None
-    """The Ray cluster of ``backend="ray"`` (default: a local instance)."""
+    execution: Execution = option(default_factory=Execution)
+    """local: the actors take turns in this process; ray: one Ray actor each, in
+    parallel (:mod:`sslnbv.ray_support`)."""
 
 
 @dataclass(frozen=True)
@@ -222,10 +222,9 @@ class RayActors:
 
 def make_actors(actors: ActorConfig, cfg: SSLConfig, env_factory: EnvFactory, seed: int,
                 net: PCNBVNet) -> ActorPool:
-    """The actor pool of ``actors.backend``."""
-    check_backend(actors.backend)
-    if actors.backend == "ray":
-        return RayActors(actors.ray_address, actors.actors, cfg, env_factory, seed, net)
+    """The actor pool of ``actors.execution.backend``."""
+    if actors.execution.backend == "ray":
+        return RayActors(actors.execution.ray_address, actors.actors, cfg, env_factory, seed, net)
     return LocalActors([ExperienceActor(cfg, env_factory, seed, j, net.cfg, net.n_candidates)
                         for j in range(actors.actors)])
 
@@ -269,11 +268,11 @@ def train_actors(cfg: SSLConfig, actors: ActorConfig, env_factory: EnvFactory,
 
 
 def _check(cfg: SSLConfig, actors: ActorConfig, resume: bool) -> None:
-    if actors.actors < 1 or actors.sync_every < 1:
-        raise ValueError(f"--actors and --sync-every must be at least 1, got "
-                         f"{actors.actors} and {actors.sync_every}")
+    if actors.actors < 1:
+        raise ValueError(f"ActorConfig.actors must be at least 1 to train with actors, got "
+                         f"{actors.actors}")
     if resume:
-        raise ValueError("--resume is not available with --actors: the actors' cycles in "
+        raise ValueError("resume is not available with actors: the actors' cycles in "
                          "progress are not in the checkpoint; start a new run")
     if cfg.hindsight and actors.actors > 1:
         raise ValueError("hindsight labels need one actor: with k > 1 the cycles' samples "

@@ -33,6 +33,7 @@ import dataclasses
 import hashlib
 import io
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -187,11 +188,48 @@ def config_dict(cfg: Any) -> dict:
     return plain(dataclasses.asdict(cfg))
 
 
-def checkpoint_label(path: str | Path) -> str:
-    """The self-supervised IG label a checkpoint's network was trained to predict
-    (``share`` for checkpoints that predate labels, and for PC-NBV's ground-truth
-    ``coverage``, which a cycle without a model cannot measure)."""
-    from sslnbv.geometry.metrics import LABELS
+@dataclass(frozen=True)
+class CheckpointMeta:
+    """What a checkpoint says about its network, read in one place (:func:`checkpoint_meta`)."""
 
-    label = load_checkpoint(path)["train_config"].get("label", "share")
-    return label if label in LABELS else "share"
+    method: str
+    """``sslnbv`` or ``pcnbv``: the trainer that wrote it."""
+    label: str
+    """The IG label the network was trained on (``share`` where a checkpoint predates
+    labels)."""
+    recorded_label: str | None
+    """The label as recorded (None where the checkpoint predates labels)."""
+    iteration: int
+    annotations: int
+    provenance: dict[str, Any]
+    """Scenario, fold, plants, plants_seen, commit (empty where it predates provenance)."""
+    train_config: dict[str, Any]
+
+    @property
+    def plants_seen(self) -> frozenset[str]:
+        """Every plant the network ever trained on (empty where unknown)."""
+        return frozenset(self.provenance.get("plants_seen") or ())
+
+    @property
+    def cycle_label(self) -> str:
+        """The self-supervised label a cycle measures for this network: its own, or
+        ``share`` for PC-NBV's ground-truth ``coverage``, which a cycle without a model
+        cannot measure."""
+        from sslnbv.geometry.metrics import LABELS
+
+        return self.label if self.label in LABELS else "share"
+
+
+def checkpoint_meta(ckpt: str | Path | dict[str, Any]) -> CheckpointMeta:
+    """The :class:`CheckpointMeta` of a checkpoint (a path, a shipped name, or loaded)."""
+    data = ckpt if isinstance(ckpt, dict) else load_checkpoint(ckpt)
+    config = data.get("train_config") or {}
+    return CheckpointMeta(str(data["method"]), str(config.get("label") or "share"),
+                          config.get("label"), int(data.get("iteration", 0)),
+                          int(data.get("annotations", 0)), dict(data.get("provenance") or {}),
+                          config)
+
+
+def checkpoint_label(path: str | Path) -> str:
+    """:attr:`CheckpointMeta.cycle_label` of the checkpoint at ``path``."""
+    return checkpoint_meta(path).cycle_label

@@ -19,7 +19,7 @@ import torch
 
 from sslnbv.env import CycleState, ReconstructionCycle
 from sslnbv.learning.augment import CandidateSymmetry, candidate_symmetry, turn_points
-from sslnbv.learning.checkpoint import load_checkpoint, network_from_checkpoint
+from sslnbv.learning.checkpoint import checkpoint_meta, load_checkpoint, network_from_checkpoint
 from sslnbv.learning.network import pick_device, predict_ig, sample_points
 from sslnbv.planners.base import Planner
 
@@ -64,8 +64,8 @@ class LearnedPlanner(Planner):
         self.symmetry: CandidateSymmetry | None = None
         self.device = device or pick_device()
         ckpt = load_checkpoint(checkpoint, map_location=self.device)
-        self.method = str(ckpt["method"])
-        self.label = str(ckpt["train_config"].get("label", "share"))
+        meta = checkpoint_meta(ckpt)
+        self.method, self.label = meta.method, meta.label
         """The IG label the network predicts (a checkpoint's own, see geometry.metrics)."""
         self.gain_label = f"predicted IG ({self.label})"
         self.net = network_from_checkpoint(ckpt, self.device).eval()

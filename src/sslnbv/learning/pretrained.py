@@ -17,7 +17,12 @@ import json
 from pathlib import Path
 from typing import Any
 
-from sslnbv.learning.checkpoint import PRETRAINED_DIR, load_checkpoint, save_checkpoint
+from sslnbv.learning.checkpoint import (
+    PRETRAINED_DIR,
+    checkpoint_meta,
+    load_checkpoint,
+    save_checkpoint,
+)
 
 CARD_KEYS = ("name", "method", "label", "precision", "network", "scenario", "fold",
              "training_plants", "test_plants", "n_candidates", "iterations", "annotations",
@@ -58,7 +63,7 @@ def export_network(run_checkpoint: str | Path, name: str, card: dict[str, Any],
     path = save_checkpoint(Path(out_dir) / f"{name}.pt", stripped)
     data = path.read_bytes()
     full = {"name": name, "method": ckpt["method"],
-            "label": ckpt["train_config"].get("label", "share"),
+            "label": checkpoint_meta(ckpt).label,
             "precision": ckpt["network_config"].get("precision", "fp32"),
             "scenario": prov.get("scenario"),
             **({"fold": prov["fold"]} if "fold" in prov else {}),  # None: chosen plants

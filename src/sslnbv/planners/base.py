@@ -21,10 +21,14 @@ them and loaded on first use::
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from sslnbv.spec import Spec, option
 
 if TYPE_CHECKING:
     from sslnbv.env.cycle import CycleState, ReconstructionCycle
@@ -132,6 +136,61 @@ def make_planner(name: str, **kwargs: Any) -> Planner:
     planner.name = name
     planner.move_cost_per_m = move_cost_per_m
     return planner
+
+
+@dataclass(frozen=True)
+class PlannerSpec(Spec):
+    """A planner as every command names it: ``NAME`` or ``NAME@CHECKPOINT`` (a learned
+    planner's network: a path, a shipped network's name, or a pattern with ``{fold}``
+    for one network per fold), with the options of its choice."""
+
+    name: str = option(flag="planner", record="key", choices=planner_names)
+    """A registered planner (sslnbv.planners, or another package's entry point); NAME@CKPT
+    also gives its checkpoint."""
+    checkpoint: str | Path | None = option(None, record="summary")
+    """Checkpoint of a learned planner (pcnbv, sslnbv); {fold} in it: each fold's own."""
+    votes: int = option(1, low=1, record="both")
+    """pcnbv / sslnbv: average the prediction over this many turns of the world
+    (full-cylinder view sets: S1, S2)."""
+    mirror: bool = option(False, record="both")
+    """pcnbv / sslnbv: each vote also predicts on the world's mirror image (S1, S2)."""
+    move_cost_per_m: float = option(0.0, low=0.0, flag="move-cost", record="both")
+    """lambda per m: a planner that scores views takes gain / best gain - lambda x camera
+    path length (0: the paper's choice; :func:`movement_utility`)."""
+    device: str | None = option(None, record="key", cli=False)
+    """Torch device of a planner that takes one (default: its own choice)."""
+
+    def __post_init__(self) -> None:
+        name, at, checkpoint = self.name.strip().partition("@")
+        if at and self.checkpoint is not None:
+            raise ValueError(f"planner {self.name!r} names a checkpoint and checkpoint="
+                             f"{self.checkpoint!r} another: give one")
+        check_planner(name)  # "unknown planner ...; choose one of" before the generic check
+        object.__setattr__(self, "name", name)
+        if at or self.checkpoint is not None:  # one type: text (a path, a name, a pattern)
+            object.__setattr__(self, "checkpoint", checkpoint if at else str(self.checkpoint))
+        super().__post_init__()
+
+    @property
+    def label(self) -> str:
+        return f"{self.name}@{self.checkpoint}" if self.checkpoint else self.name
+
+    def fold_checkpoint(self, fold: int) -> str | None:
+        """The checkpoint of ``fold`` (``{fold}`` filled in)."""
+        return None if self.checkpoint is None else str(self.checkpoint).format(fold=fold)
+
+    def kwargs(self, fold: int = 1) -> dict[str, Any]:
+        """What :func:`make_planner` takes for this planner on ``fold``."""
+        out: dict[str, Any] = {"move_cost_per_m": self.move_cost_per_m}
+        if self.checkpoint is not None:
+            out |= {"checkpoint": self.fold_checkpoint(fold), "votes": self.votes,
+                    "mirror": self.mirror}
+        if self.device is not None:
+            out["device"] = self.device
+        return out
+
+    def build(self, fold: int = 1) -> Planner:
+        return make_planner(self.name, **self.kwargs(fold))
 
 
 def movement_utility(gains: np.ndarray, visited: np.ndarray, travel_m: np.ndarray,

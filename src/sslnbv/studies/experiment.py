@@ -26,11 +26,10 @@ import csv
 import json
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from sslnbv.evaluation.backends import Backend, get_backend
+from sslnbv.evaluation.backends import get_backend
 from sslnbv.evaluation.compare import comparison_markdown, comparison_rows
 from sslnbv.evaluation.crossval import (
     EvalConfig,
@@ -43,7 +42,8 @@ from sslnbv.evaluation.figures import plot_recon_curves
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME
 from sslnbv.learning.train import offline_annotations, train_method
-from sslnbv.ray_support import check_backend
+from sslnbv.planners.base import PlannerSpec
+from sslnbv.ray_support import Execution
 from sslnbv.studies.efficiency import (
     annotation_efficiency,
     efficiency_markdown,
@@ -100,9 +100,8 @@ BUDGETS = {
 
 
 def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0,
-                   workers: int | None = None, init: Path | None = None,
-                   scenario: Scenario | None = None, backend: str = "local",
-                   ray_address: str | None = None, force: bool = False,
+                   execution: Execution = Execution(), init: Path | None = None,
+                   scenario: Scenario | None = None, force: bool = False,
                    folds: tuple[int, ...] | None = None,
                    init_pcnbv: Path | None = None) -> Path:
     """Run experiment ``name`` (s1, s2, rw) and write ``out_dir/report.md``.
@@ -115,8 +114,7 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
 
     ``scenario`` replaces the named scenario's world (its plants and folds, say) while
     keeping the experiment's protocol. The evaluations and the folds' training runs run
-    on ``backend`` (``workers`` processes here, or Ray tasks on the cluster at
-    ``ray_address``: :class:`~sslnbv.evaluation.crossval.EvalConfig`). A rerun into
+    on ``execution``'s backend (worker processes here, or Ray tasks on a cluster). A rerun into
     ``out_dir`` resumes: finished training runs and cycles are kept, unless ``force``
     (:attr:`Budget.redo`).
     """
@@ -128,14 +126,12 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
     if folds is not None:
         unknown = sorted(set(folds) - set(range(1, len(scenario.folds) + 1)))
         if unknown or not folds:
-            raise ValueError(f"--folds {','.join(map(str, folds))}: {name} has folds "
+            raise ValueError(f"folds {','.join(map(str, folds))}: {name} has folds "
                              f"1-{len(scenario.folds)}")
         b = replace(b, folds=tuple(folds))
     if b.camera is not None:
         scenario = replace(scenario, camera=b.camera)
     runner = {"s1": _s1, "s2": _s2, "rw": _rw}[name]
-    execution = {"workers": workers, "backend": backend, "ray_address": ray_address}
-    check_backend(backend)
     starts = {m: Path(c) for m, c in (("sslnbv", init), ("pcnbv", init_pcnbv)) if c}
     for method, ckpt in starts.items():
         _check_start(method, ckpt)
@@ -158,7 +154,7 @@ def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int,
                         samples=b.pcnbv_samples if method == "pcnbv" else None)
 
 
-def _train_runs(scenario: Scenario, b: Budget, execution: dict[str, Any],
+def _train_runs(scenario: Scenario, b: Budget, execution: Execution,
                 runs: dict[tuple[int, str], Path], seed: int,
                 init: dict[str, Path] | None = None,
                 dataset: Path | None = None) -> dict[int, dict[str, dict]]:
@@ -169,7 +165,7 @@ def _train_runs(scenario: Scenario, b: Budget, execution: dict[str, Any],
     calls = [(m, scenario, b, d, k, seed, (init or {}).get(m), dataset,
               keep if m == "sslnbv" else ()) for (k, m), d in runs.items()]
     trained: dict[int, dict[str, dict]] = {}
-    for (k, m), summary in zip(runs, _backend(execution).map(_train, calls), strict=True):
+    for (k, m), summary in zip(runs, get_backend(execution).map(_train, calls), strict=True):
         trained.setdefault(k, {})[m] = summary
     return trained
 
@@ -186,16 +182,16 @@ def _dir_name(method: str) -> str:
 
 
 def _evaluate_all(scenario: Scenario, b: Budget, out: Path, seed: int,
-                  execution: dict[str, Any], learned: dict[str, Path],
+                  execution: Execution, learned: dict[str, Path],
                   dataset: Path | None = None) -> list[dict]:
     """Every planner on the same episodes (paired seeds); learned ones per fold. All
     planners' cycles run at once (on Ray: interleaved tasks), each kept as it finishes."""
     runs = [(p, p, None) for p in b.baselines] + [(n, n.split(":")[0], c)
                                                    for n, c in learned.items()]
-    config = EvalConfig(folds=list(_folds(scenario, b)), reps=b.reps, dataset=dataset,
-                        seed=seed, redo=b.redo, **execution)
-    jobs = [prepare_evaluation(scenario, planner, out / "eval" / _dir_name(label),
-                               replace(config, checkpoint=ckpt))
+    config = EvalConfig(folds=_folds(scenario, b), reps=b.reps, dataset=dataset,
+                        seed=seed, redo=b.redo, execution=execution)
+    jobs = [prepare_evaluation(scenario, PlannerSpec(planner, ckpt and str(ckpt)),
+                               out / "eval" / _dir_name(label), config)
             for label, planner, ckpt in runs]
     run_jobs(jobs, config, f"{len(jobs)} planners on {scenario.name}")
     summaries = []
@@ -233,7 +229,7 @@ def _cpu_timing(scenario: Scenario, summaries: list[dict], out: Path, b: Budget,
 
 
 def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int,
-                execution: dict[str, Any], trained: dict, run_name: str, figure: str,
+                execution: Execution, trained: dict, run_name: str, figure: str,
                 dataset: Path | None = None) -> dict:
     """Figs. 8 / 11 on the first fold: SSL-NBV's kept networks against PC-NBV on its test
     plants; nothing where the budget trains only one of them."""
@@ -243,7 +239,7 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int,
     result = annotation_efficiency(scenario, out / f"fold{k}" / run_name, out / "eval" / "pcnbv",
                                    out / "efficiency", k, trained[k]["pcnbv"]["annotations"],
                                    final_eval=out / "eval" / "sslnbv", reps=b.reps, seed=seed,
-                                   dataset=dataset, redo=b.redo, **execution)
+                                   dataset=dataset, redo=b.redo, execution=execution)
     plot_efficiency(result, out / "annotation_efficiency.png",
                     f"{figure}: annotation efficiency, {scenario.name.upper()} fold {k}")
     return {"efficiency": result, "efficiency_figure": figure}
@@ -252,9 +248,9 @@ def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int,
 def _check_start(method: str, ckpt: Path) -> None:
     """A start network given for ``method`` must be one of its: a PC-NBV row that is an
     SSL-NBV network (or the reverse) would be reported under the wrong name."""
-    from sslnbv.learning.checkpoint import load_checkpoint
+    from sslnbv.learning.checkpoint import checkpoint_meta
 
-    trained = load_checkpoint(ckpt)["method"]  # a clear error where there is none
+    trained = checkpoint_meta(ckpt).method  # a clear error where there is none
     if trained != method:
         option = "--init" if method == "sslnbv" else "--init-pcnbv"
         other = "--init-pcnbv" if method == "sslnbv" else "--init"
@@ -262,7 +258,7 @@ def _check_start(method: str, ckpt: Path) -> None:
                          f"as {other}, or leave {option} out to train {method} first")
 
 
-def _s1_checkpoints(out: Path, b: Budget, seed: int, execution: dict[str, Any],
+def _s1_checkpoints(out: Path, b: Budget, seed: int, execution: Execution,
                     init: dict[str, Path], all_plants: bool = False) -> dict[str, Path]:
     """The S1 networks to start from: those of ``init``, the others trained at this budget
     on fold 1's training plants, or on all of T1-T10 (``all_plants``: RW, whose plants
@@ -281,11 +277,6 @@ def _finetune(scenario, b, out, seed, execution, base: dict[str, Path],
               methods: tuple[str, ...], dataset=None) -> dict:
     runs = _fold_runs(out, _folds(scenario, b), methods, "-finetuned")
     return _train_runs(scenario, b, execution, runs, seed, base, dataset)
-
-
-def _backend(execution: dict[str, Any]) -> Backend:
-    """The backend of ``execution``: each training run is one of its tasks."""
-    return get_backend(execution["backend"], execution["workers"], execution["ray_address"])
 
 
 def _s2(scenario, b, out, seed, execution, init) -> dict:
@@ -438,7 +429,7 @@ def retime(scenario: Scenario, summaries: list[dict], out: Path, device: str,
         r = evaluate_planner(scenario, planner, out / f"{_dir_name(s['label'])}-{device}",
                              checkpoint=s["checkpoint"], folds=s["folds"][:1], reps=reps,
                              dataset=s["dataset"] and Path(s["dataset"]), seed=seed,
-                             workers=1, device=device)
+                             execution=Execution(workers=1), device=device)
         again.append({**r, "label": s["label"], "device": device})
     return again
 

@@ -48,7 +48,8 @@ from sslnbv.geometry.metrics import get_label
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME
 from sslnbv.learning.config import apply_overrides
 from sslnbv.learning.train import METHODS, train_method
-from sslnbv.planners.base import check_planner
+from sslnbv.planners.base import PlannerSpec, check_planner
+from sslnbv.ray_support import Execution
 from sslnbv.world.scenarios import Scenario, get_scenario
 
 AXES = ("scenario", "method", "label", "preset", "seed")
@@ -146,8 +147,7 @@ def grid(spec: SweepSpec) -> list[Point]:
     return [Point(*values) for values in product(*(getattr(spec, a) for a in AXES))]
 
 
-def run_sweep(spec: SweepSpec, out: Path, backend: str = "local",
-              ray_address: str | None = None, workers: int | None = None,
+def run_sweep(spec: SweepSpec, out: Path, execution: Execution = Execution(),
               scenarios: dict[str, Scenario] | None = None) -> Path:
     """Train and evaluate every point of ``spec`` into ``out``; write ``sweep.md`` (the
     table) and ``sweep.json`` (its figures) and return the table's path. ``scenarios``
@@ -155,14 +155,15 @@ def run_sweep(spec: SweepSpec, out: Path, backend: str = "local",
     out = Path(out)
     worlds = {name: _world(name, spec, scenarios or {}) for name in spec.scenario}
     points = grid(spec)
-    _train_all(points, spec, worlds, out, get_backend(backend, workers, ray_address))
-    config = EvalConfig(folds=list(spec.folds) if spec.folds else None, reps=spec.reps,
-                        workers=workers, backend=backend, ray_address=ray_address)
+    _train_all(points, spec, worlds, out, get_backend(execution))
+    config = EvalConfig(folds=spec.folds or None, reps=spec.reps, execution=execution)
     jobs: dict[Path, EvalJob] = {}
     for p in points:
         if p.folder(out) not in jobs:
-            jobs[p.folder(out)] = prepare_evaluation(worlds[p.scenario], p.method,
-                                                     p.folder(out), _eval_config(config, p, out))
+            jobs[p.folder(out)] = prepare_evaluation(
+                worlds[p.scenario], PlannerSpec(p.method, p.checkpoints(out) if p.trained
+                                                else None), p.folder(out),
+                replace(config, seed=p.seed, label=p.label))
     run_jobs(list(jobs.values()), config, f"sweep: {len(jobs)} evaluations")
     for job in jobs.values():
         finish_evaluation(job)
@@ -172,11 +173,6 @@ def run_sweep(spec: SweepSpec, out: Path, backend: str = "local",
 def _world(name: str, spec: SweepSpec, scenarios: dict[str, Scenario]) -> Scenario:
     world = scenarios.get(name) or get_scenario(name)
     return replace(world, camera=CameraIntrinsics(*spec.camera_px)) if spec.camera_px else world
-
-
-def _eval_config(config: EvalConfig, p: Point, out: Path) -> EvalConfig:
-    return replace(config, seed=p.seed, label=p.label,
-                   checkpoint=p.checkpoints(out) if p.trained else None)
 
 
 def _train_all(points: list[Point], spec: SweepSpec, worlds: dict[str, Scenario], out: Path,

@@ -14,6 +14,7 @@ import numpy as np
 
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.pose import Pose, look_at
+from sslnbv.spec import Spec
 from sslnbv.world.sensor import NoiseModel, Processing
 
 
@@ -259,3 +260,18 @@ def write_views_file(path: str | Path, poses: tuple[Pose, ...] | list[Pose]) -> 
             "views": [{"position": p.position_m.tolist(), "quaternion": p.quaternion_xyzw.tolist()}
                       for p in poses]}
     Path(path).write_text(json.dumps(data, indent=1))
+
+
+@dataclass(frozen=True)
+class WorldSpec(Spec):
+    """The world of a command's cycles: a named scenario, optionally with its own
+    candidate views."""
+
+    scenario: str = "s1"
+    """Scenario: s1, s2 or rw (paper section 2.2); s1-99 or s1-297 (S1 with finer angles
+    and heights, rings tilted up and down)."""
+    views_file: Path | None = None
+    """Custom candidate set: one pose 'x y z qx qy qz qw' per line, or JSON."""
+
+    def build(self) -> Scenario:
+        return get_scenario(self.scenario, self.views_file)

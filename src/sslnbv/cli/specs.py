@@ -1,0 +1,121 @@
+"""Command-line options made from spec fields (:mod:`sslnbv.spec`), never retyped.
+
+``@with_specs(planner=PlannerSpec, config=EvalConfig)`` gives a command one option per
+field of those specs (a nested spec's fields in its place), with the field's docstring
+as help, its default, and ``flag`` or its name as the flag; the command receives the
+built specs. A field is checked where it is declared, so a bad value ends in the
+field's own message.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import re
+import types
+import typing
+from collections.abc import Callable
+from dataclasses import MISSING
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from sslnbv.spec import build_specs, field_help, flat_fields
+
+FLAG_TYPES = (str, int, float, bool, Path)
+
+
+def _flag_type(hint: Any, meta: typing.Mapping[str, Any]) -> Any:
+    """The type a flag holds for a field of type ``hint``: text where the field parses
+    it, else the one plain type of the hint (str where the hint admits text)."""
+    union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+    args = [a for a in typing.get_args(hint) if a is not type(None)] if union else [hint]
+    base = str if meta.get("parse") or str in args else args[0]
+    if base not in FLAG_TYPES:
+        raise TypeError(f"a {hint} field needs option(parse=...) to be a flag")
+    return base | None if union else base
+
+
+def _flag(f: Any) -> str:
+    return "--" + (f.metadata.get("flag") or f.name.replace("_", "-"))
+
+
+def spec_parameters(cls: type, hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = None
+                    ) -> list[inspect.Parameter]:
+    """The command's parameters for the fields of spec ``cls`` (``hide``: left out;
+    ``defaults``: this command's own defaults)."""
+    params = []
+    for path, f in flat_fields(cls):
+        if not f.metadata.get("cli", True) or f.name in hide:
+            continue
+        owner = _owner(cls, path)
+        required = f.default is MISSING and f.default_factory is MISSING
+        default: Any = (defaults or {}).get(f.name, ... if required else f.default)
+        params.append(inspect.Parameter(
+            f.name, inspect.Parameter.KEYWORD_ONLY,
+            default=typer.Option(default, _flag(f), help=_help(owner, f)),
+            annotation=_flag_type(typing.get_type_hints(owner)[f.name], f.metadata)))
+    return params
+
+
+def _help(owner: type, f: Any) -> str:
+    """A field's help without Sphinx roles (``:func:`~a.b``` reads ``b``), and its
+    choices."""
+    text = re.sub(r":\w+:`~?(?:[\w.]*\.)?([^`]+)`", r"\1", field_help(owner).get(f.name, ""))
+    choices = f.metadata.get("choices")
+    if choices is not None:
+        text += " One of: " + ", ".join(map(str, choices() if callable(choices) else choices))
+    return text
+
+
+def _in_flags(err: ValueError, cls: type) -> ValueError:
+    """``err`` with a field's name (``EvalConfig.reps``) as the flag the user typed."""
+    text = str(err)
+    for path, f in flat_fields(cls):
+        text = text.replace(f"{_owner(cls, path).__name__}.{f.name} ", f"{_flag(f)} ")
+    return ValueError(text)
+
+
+def _owner(cls: type, path: tuple[str, ...]) -> type:
+    for part in path[:-1]:
+        cls = typing.get_type_hints(cls)[part]
+    return cls
+
+
+def with_specs(hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = None,
+               **specs: type) -> Callable[[Callable], Callable]:
+    """Decorate a command whose parameters named in ``specs`` are those specs: the
+    command line offers their fields instead (but those in ``hide``; ``defaults``: the
+    command's own defaults of some)."""
+
+    def wrap(fn: Callable) -> Callable:
+        own = [p for p in inspect.signature(fn).parameters.values() if p.name not in specs]
+        added = {name: spec_parameters(cls, hide, defaults) for name, cls in specs.items()}
+        names = [p.name for p in own] + [p.name for ps in added.values() for p in ps]
+        if len(names) != len(set(names)):
+            raise TypeError(f"{fn.__name__}: two options share a name in {names}")
+        parsers = {f.name: f.metadata["parse"] for cls in specs.values()
+                   for _, f in flat_fields(cls) if f.metadata.get("parse")}
+
+        @functools.wraps(fn)
+        def run(**kwargs: Any) -> Any:
+            built = {}
+            for name, cls in specs.items():
+                values = {p.name: kwargs.pop(p.name) for p in added[name]}
+                values = {k: parsers[k](v) if k in parsers and isinstance(v, str) else v
+                          for k, v in values.items()}
+                try:
+                    built[name] = build_specs((cls,), values)[0]
+                except ValueError as err:
+                    raise _in_flags(err, cls) from None
+            return fn(**kwargs, **built)
+
+        params = own + [p for ps in added.values() for p in ps]
+        run.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+        hints = typing.get_type_hints(fn)
+        run.__annotations__ = {**{p.name: hints.get(p.name, p.annotation) for p in own},
+                               **{p.name: p.annotation for ps in added.values() for p in ps}}
+        return run
+
+    return wrap
