@@ -107,5 +107,6 @@ def emit_json(obj: Any) -> None:
 
 def main() -> None:
     from sslnbv.cli import commands  # noqa: F401 - registers the commands
+    from sslnbv.cli import ros  # noqa: F401 - the ROS commands
 
     app()

@@ -72,7 +72,8 @@ class CycleFactory:
     def source(self, plant: str, placement, rng: np.random.Generator) -> ViewSource:
         if self.sensor is not None:
             assert not isinstance(self.sensor, str)  # loaded in __post_init__
-            return SensorSource(self.sensor, self.scenario, plant=plant, placement=placement)
+            return SensorSource(self.sensor, self.scenario, plant=plant, placement=placement,
+                                rng=rng)
         mesh = self.mesh(plant)
         if self.scenario.ground_truth_from_views:
             return SimulatedSource(mesh, self.scenario, placement, rng)

@@ -12,7 +12,10 @@ A driver implements two methods:
 Two optional methods: ``begin_cycle(plant, placement)`` is called before every cycle
 (prompt the operator to place the plant, or do nothing), and ``ground_truth()`` returns
 P^o (world frame, sampled at the scenario's voxel size) where one is known (a scripted
-robot, a scanned reference), so that R can be measured. :class:`SensorSource` turns any
+robot, a scanned reference), so that R can be measured. A simulated robot may also offer ``seed_cycle(rng)``, called just
+before ``begin_cycle`` with the cycle's sensor generator (the one the in-process
+simulator draws its noise from), so that a cycle over it reproduces one in-process
+(:mod:`sslnbv.ros.sim`). :class:`SensorSource` turns any
 driver into the :class:`~sslnbv.world.sources.ViewSource` that cycles, planners and
 trainers use; the simulator (:class:`~sslnbv.world.sensor.SimulatedCamera`) is one.
 
@@ -82,7 +85,8 @@ class SensorSource:
 
     def __init__(self, driver: Sensor, scenario: Scenario,
                  candidates: tuple[Pose, ...] | None = None, plant: str | None = None,
-                 placement: Placement | None = None) -> None:
+                 placement: Placement | None = None,
+                 rng: np.random.Generator | None = None) -> None:
         for method in ("move_to", "capture"):
             if not callable(getattr(driver, method, None)):
                 raise TypeError(f"sensor driver {type(driver).__name__} has no {method}() "
@@ -95,6 +99,9 @@ class SensorSource:
         self.grid_shape = scenario.grid_for(self.candidates)
         self.processing = scenario.processing
         self._cache: dict[int, np.ndarray] = {}
+        seed = getattr(driver, "seed_cycle", None)
+        if seed is not None and rng is not None and plant is not None:
+            seed(rng)
         begin = getattr(driver, "begin_cycle", None)
         if begin is not None and plant is not None:
             begin(plant, placement)

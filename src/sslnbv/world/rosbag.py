@@ -67,12 +67,11 @@ class TransformBuffer:
     def add(self, msg: Any, static: bool) -> None:
         for t in msg.transforms:
             edge = (_frame(t.header.frame_id), _frame(t.child_frame_id))
-            tr, q = t.transform.translation, t.transform.rotation
-            m = Pose(np.array([tr.x, tr.y, tr.z]), np.array([q.x, q.y, q.z, q.w])).matrix
+            m = transform_pose(t.transform).matrix
             if static:
                 self.static[edge] = m
             else:
-                self.moving.setdefault(edge, []).append((_stamp_ns(t.header), m))
+                self.moving.setdefault(edge, []).append((stamp_ns(t.header), m))
 
     def lookup(self, target: str, source: str, stamp_ns: int, tolerance_s: float) -> Pose:
         """The pose of frame ``source`` in frame ``target`` at ``stamp_ns``."""
@@ -190,11 +189,11 @@ def _captures(reader: Any, bag: Path, topics: BagTopics, tf: TransformBuffer
     frames: list[CloudFrame | DepthFrame] = []
     for conn, msg in _messages(reader, tuple(wanted)):
         if conn.topic == topics.info_topic:
-            k_matrix = np.asarray(getattr(msg, "k", getattr(msg, "K", None))).reshape(3, 3)
+            k_matrix = camera_matrix(msg)
             continue
         if topics.depth_topic and k_matrix is None:
             continue  # no intrinsics yet
-        pose = tf.lookup(topics.frame, _frame(msg.header.frame_id), _stamp_ns(msg.header),
+        pose = tf.lookup(topics.frame, _frame(msg.header.frame_id), stamp_ns(msg.header),
                          topics.tf_tolerance_s)
         frames.append(CloudFrame(cloud_points(msg), pose) if k_matrix is None
                       else DepthFrame(depth_image(msg), k_matrix, pose))
@@ -222,6 +221,18 @@ def _open_bag(bag: Path) -> Any:
     return reader
 
 
+def transform_pose(transform: Any) -> Pose:
+    """The :class:`Pose` of a ``geometry_msgs/Transform`` (child frame in its parent)."""
+    tr, q = transform.translation, transform.rotation
+    return Pose(np.array([tr.x, tr.y, tr.z]), np.array([q.x, q.y, q.z, q.w]))
+
+
+def camera_matrix(info: Any) -> np.ndarray:
+    """(3, 3) K of a ``sensor_msgs/CameraInfo`` (ROS 2 and rosbags: ``k``; ROS 1: ``K``)."""
+    return np.asarray(getattr(info, "k", getattr(info, "K", None)), dtype=np.float64
+                      ).reshape(3, 3)
+
+
 def cloud_points(msg: Any) -> np.ndarray:
     """(n, 3) x, y, z of a ``PointCloud2`` (float32 or float64 fields, any padding)."""
     fields = {f.name: f for f in msg.fields}
@@ -235,7 +246,7 @@ def cloud_points(msg: Any) -> np.ndarray:
     dtype = np.dtype({"names": list("xyz"), "formats": formats,
                       "offsets": [fields[a].offset for a in "xyz"],
                       "itemsize": msg.point_step})
-    rows = np.asarray(msg.data, dtype=np.uint8).reshape(msg.height, msg.row_step)
+    rows = _byte_array(msg.data).reshape(msg.height, msg.row_step)
     cells = np.ascontiguousarray(rows[:, :msg.width * msg.point_step]).view(dtype).reshape(-1)
     return np.stack([cells[a].astype(np.float64) for a in "xyz"], axis=1)
 
@@ -247,9 +258,16 @@ def depth_image(msg: Any) -> np.ndarray:
                          f"use one of {', '.join(DEPTH_SCALE)}")
     kind, scale = DEPTH_SCALE[msg.encoding]
     dtype = np.dtype(kind).newbyteorder(">" if msg.is_bigendian else "<")
-    rows = np.asarray(msg.data, dtype=np.uint8).reshape(msg.height, msg.step)
+    rows = _byte_array(msg.data).reshape(msg.height, msg.step)
     pixels = np.ascontiguousarray(rows[:, :msg.width * dtype.itemsize]).view(dtype)
     return pixels.astype(np.float64) * scale
+
+
+def _byte_array(data: Any) -> np.ndarray:
+    """A message's ``uint8[]`` as an array: bytes in rospy, arrays or lists elsewhere."""
+    if isinstance(data, bytes | bytearray | memoryview):
+        return np.frombuffer(data, dtype=np.uint8)
+    return np.asarray(data, dtype=np.uint8)
 
 
 def _check_topic(bag: Path, available: dict[str, str], topic: str, kind: str) -> None:
@@ -264,8 +282,13 @@ def _frame(name: str) -> str:
     return name.lstrip("/")  # ROS 1 frames may start with a slash
 
 
-def _stamp_ns(header: Any) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+def stamp_ns(header: Any) -> int:
+    """A header's stamp in ns (ROS 2 and rosbags: ``sec``, ``nanosec``; ROS 1: ``secs``,
+    ``nsecs``)."""
+    t = header.stamp
+    if hasattr(t, "nanosec"):
+        return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+    return int(t.secs) * 1_000_000_000 + int(t.nsecs)
 
 
 def _rosbags() -> tuple[Any, Any, type[Exception]]:
