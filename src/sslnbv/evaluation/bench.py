@@ -514,6 +514,13 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
     nov = bench_novelty(30_000, 100_000, repeats)
     out["novelty_s"], out["novelty_tree_build_s"] = nov["query_s"], nov["build_s"]
     lap("geometry")
+    # -- one view over ROS 1 (sslnbv.ros.transport): null, with the reason, without ROS
+    from sslnbv.ros.transport import transport_cost_s
+
+    out["ros_transport_s"], ros_reason = transport_cost_s(repeats=10 if quick else 30)
+    if out["ros_transport_s"] is None:
+        out["ros_transport_reason"] = ros_reason
+    lap("ros")
     planner, integrate_s = voxel_planner(cycle)
     vox = bench_voxel(cycle, 33, repeats, planner=planner)
     out["ig_prediction_voxel_s"] = vox.pop("seconds")
