@@ -57,12 +57,17 @@ def ros():
 
 
 @pytest.fixture
-def master(ros, tmp_path):
-    """A private master on a free loopback port; yields the environment of its nodes."""
-    with private_master(tmp_path) as uri:
-        env = dict(ros_env(uri), ROS_HOME=str(tmp_path),
-                   PYTHONPATH=os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]))
-        yield env
+def rosmaster(ros, tmp_path):
+    """A private master on a free loopback port."""
+    with private_master(tmp_path) as m:
+        yield m
+
+
+@pytest.fixture
+def master(rosmaster, tmp_path):
+    """The environment of the nodes of :func:`rosmaster`."""
+    return dict(ros_env(rosmaster.uri), ROS_HOME=str(tmp_path),
+                PYTHONPATH=os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]))
 
 
 class Nodes:

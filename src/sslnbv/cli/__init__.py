@@ -106,7 +106,6 @@ def emit_json(obj: Any) -> None:
 
 
 def main() -> None:
-    from sslnbv.cli import commands  # noqa: F401 - registers the commands
-    from sslnbv.cli import ros  # noqa: F401 - the ROS commands
+    from sslnbv.cli import commands, ros  # noqa: F401 - registers the commands
 
     app()

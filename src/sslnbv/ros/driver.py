@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -107,7 +108,7 @@ class RosSensor:
     def seed_cycle(self, rng: np.random.Generator) -> None:
         """Keep the cycle's sensor generator state for :meth:`begin_cycle` to hand to a
         simulated robot, which then draws the noise the in-process simulator would."""
-        self._rng_state = rng.bit_generator.state
+        self._rng_state = dict(rng.bit_generator.state)
 
     def begin_cycle(self, plant: str, placement: Placement | None) -> None:
         """Ask for ``plant`` at ``placement`` on the cycle topic; where a node listens
@@ -220,7 +221,19 @@ def ensure_node(name: str = "sslnbv_sensor", argv: list[str] | None = None) -> A
     rospy = import_rospy()
     if not rospy.core.is_initialized():
         rospy.init_node(name, argv=argv, anonymous=argv is None, disable_signals=True)
+        _log_to_stderr()
     return rospy
+
+
+def _log_to_stderr() -> None:
+    """sslnbv's log lines (a dropped view, a fault) on stderr, one line each: rospy's
+    logging set-up would otherwise keep them in its log files only."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("[%(levelname)s] %(name)s: %(message)s"))
+    root = logging.getLogger("sslnbv")
+    root.addHandler(handler)
+    root.setLevel(logging.INFO)
+    root.propagate = False
 
 
 def make_sensor(scenario: Scenario) -> RosSensor:

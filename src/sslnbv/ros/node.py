@@ -17,7 +17,6 @@ then plans over those captures.
 from __future__ import annotations
 
 import logging
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -76,10 +75,6 @@ class ShownPlanner(Planner):
         self.inner, self.display = inner, display
         self.name, self.move_cost_per_m = inner.name, inner.move_cost_per_m
 
-    @property  # type: ignore[override]
-    def last_gains(self) -> np.ndarray | None:
-        return self.inner.last_gains
-
     def reset(self, cycle: ReconstructionCycle, rng: np.random.Generator) -> None:
         super().reset(cycle, rng)
         self.inner.reset(cycle, rng)
@@ -90,7 +85,9 @@ class ShownPlanner(Planner):
 
     def select(self, state: CycleState) -> int:
         self.show(state)
-        return self.inner.select(state)
+        view = self.inner.select(state)
+        self.last_gains = self.inner.last_gains
+        return view
 
     def show(self, state: CycleState) -> None:
         """Publish and log the cycle after its latest view."""
@@ -115,12 +112,6 @@ class TrainRequest:
 def start_node(argv: list[str] | None) -> Any:
     """The node ``sslnbv_planner`` (``argv``: ROS remappings and ``_param:=value``), its
     ``sslnbv`` log lines on stderr."""
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("[%(levelname)s] %(name)s: %(message)s"))
-    root = logging.getLogger("sslnbv")
-    root.addHandler(handler)
-    root.setLevel(logging.INFO)
-    root.propagate = False
     return ensure_node("sslnbv_planner", ["sslnbv_planner", *(argv or [])])
 
 

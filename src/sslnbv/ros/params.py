@@ -7,9 +7,11 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+import numpy as np
+
 from sslnbv.geometry.pose import Pose
 
-OPTICAL_IN_BODY = Pose([0.0, 0.0, 0.0], [-0.5, 0.5, -0.5, 0.5])
+OPTICAL_IN_BODY = Pose(np.zeros(3), np.array([-0.5, 0.5, -0.5, 0.5]))
 """A RealSense's ``camera_depth_optical_frame`` in its ``camera_depth_frame`` (REP 103:
 the body frame looks along +x, the optical frame along +z with +y down)."""
 

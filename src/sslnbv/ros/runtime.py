@@ -23,6 +23,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -98,9 +99,17 @@ def ros_env(uri: str) -> dict[str, str]:
     return env
 
 
+@dataclass(frozen=True)
+class Master:
+    """A running ``rosmaster``."""
+
+    uri: str
+    process: subprocess.Popen
+
+
 @contextlib.contextmanager
-def private_master(log_dir: Path | None = None, startup_s: float = 10.0) -> Iterator[str]:
-    """Start ``rosmaster`` on a free loopback port; yields its URI; stops it after."""
+def private_master(log_dir: Path | None = None, startup_s: float = 10.0) -> Iterator[Master]:
+    """Start ``rosmaster`` on a free loopback port; yields it; stops it after."""
     ok, why = ros_available()
     if not ok:
         raise ImportError(why)
@@ -117,7 +126,7 @@ def private_master(log_dir: Path | None = None, startup_s: float = 10.0) -> Iter
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise OSError(f"rosmaster on port {port} did not start")
             time.sleep(0.05)
-        yield uri
+        yield Master(uri, proc)
     finally:
         proc.terminate()
         try:

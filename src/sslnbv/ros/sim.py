@@ -40,7 +40,7 @@ from sslnbv.world.sensor import DepthCamera, RaycastScene, place_mesh
 
 log = logging.getLogger(__name__)
 
-HAND_EYE = Pose([0.0, 0.0, 0.05], [0.0, -np.sqrt(0.5), 0.0, np.sqrt(0.5)])
+HAND_EYE = Pose(np.array([0.0, 0.0, 0.05]), np.array([0.0, -np.sqrt(0.5), 0.0, np.sqrt(0.5)]))
 """``camera_link`` in ``tool0``: 5 cm out along the flange, looking along its axis."""
 FAULTS = ("ignore", "unreachable", "no-tf", "late-tf", "wrong-frame")
 """What can go wrong at a goal: never answered, refused, clouds without a transform, the
@@ -199,7 +199,8 @@ class SimRobotNode:
         now = self._now()
         self._static.sendTransform([
             fill_transform(t(), HAND_EYE, p.tool_frame, p.camera_link, now),
-            fill_transform(t(), Pose([0, 0, 0], [0, 0, 0, 1]), p.camera_link, p.depth_frame,
+            fill_transform(t(), Pose(np.zeros(3), np.array([0.0, 0, 0, 1])), p.camera_link,
+                           p.depth_frame,
                            now),
             fill_transform(t(), OPTICAL_IN_BODY, p.depth_frame, p.cloud_frame, now)])
 

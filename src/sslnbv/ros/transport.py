@@ -32,8 +32,8 @@ def transport_cost_s(n_points: int = N_POINTS, repeats: int = 30,
     ok, why = ros_available()
     if not ok:
         return None, why
-    with tempfile.TemporaryDirectory() as home, private_master(Path(home)) as uri:
-        env = dict(ros_env(uri), ROS_HOME=home)
+    with tempfile.TemporaryDirectory() as home, private_master(Path(home)) as master:
+        env = dict(ros_env(master.uri), ROS_HOME=home)
         src = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = os.pathsep.join([src, env.get("PYTHONPATH", "")])
         out = subprocess.run([sys.executable, "-m", "sslnbv.ros.transport", str(n_points),

@@ -12,10 +12,10 @@ A driver implements two methods:
 Two optional methods: ``begin_cycle(plant, placement)`` is called before every cycle
 (prompt the operator to place the plant, or do nothing), and ``ground_truth()`` returns
 P^o (world frame, sampled at the scenario's voxel size) where one is known (a scripted
-robot, a scanned reference), so that R can be measured. A simulated robot may also offer ``seed_cycle(rng)``, called just
-before ``begin_cycle`` with the cycle's sensor generator (the one the in-process
-simulator draws its noise from), so that a cycle over it reproduces one in-process
-(:mod:`sslnbv.ros.sim`). :class:`SensorSource` turns any
+robot, a scanned reference), so that R can be measured. A simulated robot may also offer
+``seed_cycle(rng)``, called just before ``begin_cycle`` with the cycle's sensor generator
+(the one the in-process simulator draws its noise from), so that a cycle over it
+reproduces one in-process (:mod:`sslnbv.ros.sim`). :class:`SensorSource` turns any
 driver into the :class:`~sslnbv.world.sources.ViewSource` that cycles, planners and
 trainers use; the simulator (:class:`~sslnbv.world.sensor.SimulatedCamera`) is one.
 
