@@ -4,6 +4,9 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 SYSLIBS := libusb-1.0-0 libgl1 libegl1 libgomp1
+# ROS 1 (Debian's packages) for sslnbv.ros and its tests (docs/robot.md)
+ROSPKGS := ros-core python3-rospy python3-tf2-ros python3-sensor-msgs python3-geometry-msgs \
+           python3-std-msgs python3-rosbag python3-tf2-msgs python3-rostopic
 
 .PHONY: setup demo test lint clean
 
@@ -11,6 +14,7 @@ setup: $(STAMP)
 
 $(STAMP): pyproject.toml
 	@bash scripts/system-deps.sh $(SYSLIBS)
+	@bash scripts/system-deps.sh $(ROSPKGS)
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	# torch first, pinned: its CPU wheel is on disk here; an unpinned torch pulls a CUDA build.

@@ -16,7 +16,10 @@ or hand the driver to any sslnbv command::
     sslnbv evaluate --sensor examples/ros2_node.py:make_sensor --scenario rw ...
     sslnbv train --sensor examples/ros2_node.py:make_sensor --scenario rw ...
 
-Topics and frames are ROS parameters of the node ``sslnbv_nbv`` (see ``PARAMETERS``).
+Topics, frames and timeouts are ROS parameters of the node ``sslnbv_nbv``, with the
+names and defaults of ROS 1's ``sslnbv ros-node`` (:class:`sslnbv.ros.params.RosParams`);
+the message conversions are those of :mod:`sslnbv.ros.convert`, shared with it. Untested:
+no ROS 2 where sslnbv is tested (docs/robot.md).
 """
 
 from __future__ import annotations
@@ -32,21 +35,18 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import PointCloud2
-from sensor_msgs_py.point_cloud2 import read_points_numpy
 from std_msgs.msg import Bool
 from tf2_ros import Buffer, TransformListener
 
 from sslnbv.geometry.pose import Pose
+from sslnbv.ros.convert import cloud_frame, fill_pose, transform_pose
+from sslnbv.ros.params import RosParams
 from sslnbv.world.scenarios import Scenario
 from sslnbv.world.sensor import CloudFrame
 
-PARAMETERS = {
-    "cloud_topic": "/camera/depth/color/points",
-    "goal_topic": "/sslnbv/camera_goal",
-    "arrived_topic": "/sslnbv/arrived",
-    "base_frame": "base_link",  # the frame of the candidate views
-    "timeout_s": 30.0,
-}
+USED = ("cloud_topic", "goal_topic", "arrived_topic", "base_frame", "cloud_frame",
+        "arrival_timeout_s", "cloud_timeout_s", "tf_timeout_s")
+PARAMETERS = {name: getattr(RosParams(), name) for name in USED}
 
 
 class Ros2Sensor(Node):
@@ -62,12 +62,13 @@ class Ros2Sensor(Node):
         self._goal = self.create_publisher(PoseStamped, self.p["goal_topic"], 1)
         self._arrived, self._cloud = threading.Event(), threading.Event()
         self._last: PointCloud2 | None = None
+        self._reached = False
         self.create_subscription(Bool, self.p["arrived_topic"], self._on_arrived, 1)
         self.create_subscription(PointCloud2, self.p["cloud_topic"], self._on_cloud, 1)
 
     def _on_arrived(self, msg: Bool) -> None:
-        if msg.data:
-            self._arrived.set()
+        self._reached = bool(msg.data)  # False: the arm cannot reach the goal
+        self._arrived.set()
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         self._last = msg
@@ -77,26 +78,27 @@ class Ros2Sensor(Node):
         goal = PoseStamped()
         goal.header.frame_id = self.p["base_frame"]
         goal.header.stamp = self.get_clock().now().to_msg()
-        (goal.pose.position.x, goal.pose.position.y, goal.pose.position.z) = pose.position_m
-        q = goal.pose.orientation
-        (q.x, q.y, q.z, q.w) = pose.quaternion_xyzw
+        fill_pose(goal.pose, pose)
         self._arrived.clear()
         self._goal.publish(goal)
-        if not self._arrived.wait(self.p["timeout_s"]):
-            raise TimeoutError(f"the arm did not report arrival within {self.p['timeout_s']} s")
+        if not self._arrived.wait(self.p["arrival_timeout_s"]):
+            raise TimeoutError(f"no arrival within {self.p['arrival_timeout_s']} s")
+        if not self._reached:
+            raise RuntimeError("the arm cannot reach this goal")
 
     def capture(self) -> CloudFrame:
         self._cloud.clear()  # a cloud taken after arrival, not one from the way
-        if not self._cloud.wait(self.p["timeout_s"]):
+        if not self._cloud.wait(self.p["cloud_timeout_s"]):
             raise TimeoutError(f"no cloud on {self.p['cloud_topic']}")
         msg = self._last
         assert msg is not None
+        if msg.header.frame_id.lstrip("/") != self.p["cloud_frame"]:
+            raise RuntimeError(f"cloud in frame {msg.header.frame_id!r}, not "
+                               f"{self.p['cloud_frame']!r}")
         t = self.tf.lookup_transform(self.p["base_frame"], msg.header.frame_id,
-                                     Time.from_msg(msg.header.stamp), Duration(seconds=1.0))
-        tr, r = t.transform.translation, t.transform.rotation
-        pose = Pose(np.array([tr.x, tr.y, tr.z]), np.array([r.x, r.y, r.z, r.w]))
-        points = read_points_numpy(msg, field_names=("x", "y", "z"), skip_nans=True)
-        return CloudFrame(points.astype(np.float64), pose)
+                                     Time.from_msg(msg.header.stamp),
+                                     Duration(seconds=self.p["tf_timeout_s"]))
+        return cloud_frame(msg, transform_pose(t.transform))
 
 
 def make_sensor(scenario: Scenario) -> Ros2Sensor:

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Install the system libraries Open3D needs (Debian/Ubuntu), or say how to.
+# Install system packages (Debian/Ubuntu): the libraries Open3D needs, ROS 1 for
+# sslnbv.ros; or say how to.
 set -u
 missing=()
 for pkg in "$@"; do
@@ -7,11 +8,12 @@ for pkg in "$@"; do
 done
 [ ${#missing[@]} -eq 0 ] && exit 0
 if ! command -v apt-get >/dev/null 2>&1; then
-  echo "sslnbv: please install the system libraries for Open3D: ${missing[*]}" >&2
+  echo "sslnbv: please install these system packages (or your system's equivalents; for ROS see docs/robot.md): ${missing[*]}" >&2
   exit 0
 fi
 if [ "$(id -u)" -eq 0 ]; then
-  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null \
+    || echo "sslnbv: apt-get could not install ${missing[*]} (for ROS see docs/robot.md)" >&2
 else
   echo "sslnbv: run once: sudo apt-get install -y ${missing[*]}" >&2
 fi

@@ -30,7 +30,7 @@ from sslnbv.geometry.pose import Pose
 from sslnbv.planners.base import Planner, make_planner
 from sslnbv.ros.convert import fill_cloud, fill_pose, fill_stamp
 from sslnbv.ros.driver import SENSOR_SPEC, ensure_node, make_sensor
-from sslnbv.ros.params import RosParams
+from sslnbv.ros.params import OPTICAL_IN_BODY, RosParams
 from sslnbv.world.scenarios import Scenario
 
 log = logging.getLogger("sslnbv.ros.node")
@@ -56,10 +56,14 @@ class Display:
                                   ("visited", PoseArray))}
 
     def poses(self, key: str, poses: list[Pose]) -> None:
+        """Publish camera poses (optical frame) on ``key``'s PoseArray."""
         msg = self._types["array"]()
         msg.header.frame_id = self.frame
         fill_stamp(msg.header.stamp, self.rospy.get_rostime().to_nsec())
-        msg.poses = [fill_pose(self._types["pose"](), p) for p in poses]
+        # as the camera's body frame (x forward), so that RViz's arrows look where it looks
+        to_body = np.linalg.inv(OPTICAL_IN_BODY.matrix)
+        msg.poses = [fill_pose(self._types["pose"](), Pose.from_matrix(p.matrix @ to_body))
+                     for p in poses]
         self._pub[key].publish(msg)
 
     def cloud(self, points: np.ndarray) -> None:
