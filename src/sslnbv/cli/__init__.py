@@ -10,6 +10,6 @@ __all__ = ["app", "command", "emit_json", "main"]
 
 
 def main() -> None:
-    from sslnbv.cli import commands  # noqa: F401 - registers the commands
+    from sslnbv.cli import commands, ros  # noqa: F401 - registers the commands
 
     app()
