@@ -14,9 +14,10 @@ LAYERS = {
     # helpers every layer may use: specs, then files, progress bars, the optional Ray engine
     "spec": 0, "files": 1, "progress": 1, "ray_support": 1,
     "geometry": 2, "world": 3, "env": 4, "planners": 5, "learning": 6, "evaluation": 7,
-    # side by side above the evaluation, never importing one another
-    "studies": 8, "bench": 8, "ros": 8,
-    "cli": 9, "__main__": 10,
+    # side by side above the evaluation, never importing one another; the speed table
+    # above them (it times the ROS transport)
+    "studies": 8, "ros": 8, "bench": 9,
+    "cli": 10, "__main__": 11,
 }
 
 

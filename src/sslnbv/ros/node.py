@@ -27,10 +27,12 @@ from sslnbv.env.cycle import CycleState, ReconstructionCycle
 from sslnbv.evaluation.crossval import EvalConfig, finish_evaluation, prepare_evaluation
 from sslnbv.evaluation.harness import run_episode
 from sslnbv.geometry.pose import Pose
-from sslnbv.planners.base import Planner, make_planner
+from sslnbv.planners.base import Planner, PlannerSpec, make_planner
+from sslnbv.ray_support import Execution
 from sslnbv.ros.convert import fill_cloud, fill_pose, fill_stamp
 from sslnbv.ros.driver import SENSOR_SPEC, ensure_node, make_sensor
 from sslnbv.ros.params import OPTICAL_IN_BODY, RosParams
+from sslnbv.ros.runtime import require_ros
 from sslnbv.world.scenarios import Scenario
 
 log = logging.getLogger("sslnbv.ros.node")
@@ -119,12 +121,13 @@ def start_node(argv: list[str] | None) -> Any:
     return ensure_node("sslnbv_planner", ["sslnbv_planner", *(argv or [])])
 
 
-def run_cycles(scenario: Scenario, planner: str, out_dir: Path, config: EvalConfig,
-               argv: list[str] | None = None) -> dict:
+def run_cycles(scenario: Scenario, planner: PlannerSpec | str, out_dir: Path,
+               config: EvalConfig, argv: list[str] | None = None) -> dict:
     """``config``'s cycles with the robot as sensor, shown in RViz and kept in the journal
     as each ends; ``summary.json`` and the rest as ``sslnbv evaluate`` writes them."""
+    require_ros()
     rospy = start_node(argv)
-    config = replace(config, sensor=SENSOR_SPEC, workers=1)
+    config = replace(config, sensor=SENSOR_SPEC, execution=Execution(workers=1))
     display = Display(rospy, RosParams.from_server(rospy).base_frame)
     job = prepare_evaluation(scenario, planner, out_dir, config)
     todo = sum(len(b.episodes) for b in job.batches)
@@ -145,15 +148,17 @@ def run_cycles(scenario: Scenario, planner: str, out_dir: Path, config: EvalConf
 
 
 def run_training(scenario: Scenario, out_dir: Path, request: TrainRequest, seed: int,
-                 init: Path | None, plants: tuple[str, ...] | None,
+                 init: str | Path | None, plants: tuple[str, ...] | None,
                  argv: list[str] | None = None) -> dict:
     """Online SSL-NBV training with the robot capturing every view (checkpointed;
     ``request.resume`` continues the run in ``out_dir``)."""
     from sslnbv.learning.train import train_method
 
+    require_ros()
     start_node(argv)
     make_sensor(scenario)
     return train_method("sslnbv", scenario, out_dir, fold=request.fold,
-                        iterations=request.iterations, preset=request.preset, init=init,
+                        iterations=request.iterations, preset=request.preset,
+                        init=Path(init) if init is not None else None,
                         resume=request.resume, seed=seed, plants=plants,
                         overwrite=False, sensor=SENSOR_SPEC)

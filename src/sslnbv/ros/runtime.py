@@ -69,6 +69,13 @@ def ros_available() -> tuple[bool, str]:
     return True, ""
 
 
+def require_ros() -> None:
+    """Fail in one line, saying what to install, where ROS 1 is not all there."""
+    ok, why = ros_available()
+    if not ok:
+        raise OSError(why)
+
+
 def free_port() -> int:
     """A TCP port on the loopback interface that nothing listens on now."""
     with socket.socket() as s:

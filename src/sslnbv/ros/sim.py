@@ -35,6 +35,7 @@ from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.pose import Pose
 from sslnbv.ros.convert import fill_cloud, fill_stamp, fill_transform
 from sslnbv.ros.params import OPTICAL_IN_BODY, RosParams
+from sslnbv.spec import Spec, option
 from sslnbv.world.scenarios import Scenario
 from sslnbv.world.sensor import DepthCamera, RaycastScene, place_mesh
 
@@ -49,32 +50,24 @@ frame."""
 
 
 @dataclass(frozen=True)
-class ArmModel:
+class ArmModel(Spec):
     """The simulated arm and camera driver (ours: an industrial arm's repeatability plus
     a hand-eye calibration error, a RealSense's stream rate)."""
 
-    motion_time_s: float = 1.0
-    """Time from a goal to arrival."""
-    position_sigma_m: float = 0.001
-    """Pose noise: standard deviation of the landing position, per axis."""
-    rotation_sigma_deg: float = 0.2
-    """Pose noise: standard deviation of the landing orientation, per axis."""
-    reach_m: float = 1.6
-    """Goals farther than this from the base origin are refused."""
-    cloud_rate_hz: float = 5.0
+    motion_time_s: float = option(1.0, low=0.0, flag="motion-time")
+    """Seconds from a goal to arrival."""
+    position_sigma_m: float = option(0.001, low=0.0, flag="position-noise")
+    """Pose noise: standard deviation of the landing position per axis, m."""
+    rotation_sigma_deg: float = option(0.2, low=0.0, flag="rotation-noise")
+    """Pose noise: standard deviation of the landing orientation per axis, degrees."""
+    reach_m: float = option(1.6, low=1e-9, flag="reach")
+    """Goals farther than this from the base origin are refused (m)."""
+    cloud_rate_hz: float = option(5.0, low=1e-9, cli=False)
     """Clouds per second while at rest."""
-    tf_rate_hz: float = 20.0
+    tf_rate_hz: float = option(20.0, low=1e-9, cli=False)
     """Transforms per second while moving."""
-    late_tf_s: float = 0.3
+    late_tf_s: float = option(0.3, low=0.0, cli=False)
     """Delay of the transform under a ``late-tf`` fault."""
-
-    def __post_init__(self) -> None:
-        for name in ("motion_time_s", "position_sigma_m", "rotation_sigma_deg", "late_tf_s"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("reach_m", "cloud_rate_hz", "tf_rate_hz"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -340,3 +333,20 @@ def run_sim_node(world: SimWorld, params: RosParams | None = None,
         pass
     finally:
         rospy.signal_shutdown("done")
+
+
+def simulated_robot(scenario: Scenario, plant: str, arm: ArmModel,
+                    image_px: tuple[int, int] = (0, 0), seed: int = 0, theta_deg: float = 0.0,
+                    faults: tuple[str, ...] = (), tour: bool = False,
+                    argv: list[str] | None = None) -> None:
+    """``sslnbv ros-sim``: serve ``plant`` before ``scenario``'s camera on an ``arm``;
+    ``image_px`` (width, height; 0: the scenario's), ``faults`` as ``KIND:GOAL``."""
+    from dataclasses import replace
+
+    from sslnbv.ros.runtime import require_ros
+
+    require_ros()
+    camera = replace(scenario.camera, width_px=image_px[0] or scenario.camera.width_px,
+                     height_px=image_px[1] or scenario.camera.height_px)
+    world = SimWorld(scenario, plant, camera, arm, seed, theta_deg)
+    run_sim_node(world, faults=tuple(Fault.parse(f) for f in faults), tour=tour, argv=argv)
