@@ -109,6 +109,29 @@ def _problem(f: Field, value: Any) -> str:
     return ""
 
 
+def items(text: str) -> tuple[str, ...]:
+    """``a, b,c`` -> ``("a", "b", "c")``: a command line's list (``parse=items``)."""
+    return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+def ints(text: str) -> tuple[int, ...]:
+    """``1,3`` -> ``(1, 3)``."""
+    try:
+        return tuple(int(t) for t in items(text))
+    except ValueError:
+        raise ValueError(f"expected integers separated by commas, e.g. 1,3; got {text!r}"
+                         ) from None
+
+
+def floats(text: str) -> tuple[float, ...]:
+    """``0.02,-0.04,40`` -> ``(0.02, -0.04, 40.0)``."""
+    try:
+        return tuple(float(t) for t in items(text))
+    except ValueError:
+        raise ValueError(f"expected numbers separated by commas, e.g. 0.02,-0.04,40; got "
+                         f"{text!r}") from None
+
+
 @functools.cache
 def field_help(cls: type) -> dict[str, str]:
     """The docstring under each field of dataclass ``cls`` (and of its bases), one

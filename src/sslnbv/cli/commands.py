@@ -10,11 +10,13 @@ import typer
 
 from sslnbv.cli.app import command, emit_json
 from sslnbv.cli.specs import with_specs
-from sslnbv.evaluation.crossval import EvalConfig
-from sslnbv.learning.actors import ActorConfig
+from sslnbv.env.factory import Scan
+from sslnbv.evaluation.protocol import EvalConfig
+from sslnbv.learning.config import ActorConfig
 from sslnbv.planners.base import PlannerSpec
 from sslnbv.progress import console
 from sslnbv.ray_support import Execution
+from sslnbv.world.rosbag import BagTopics
 from sslnbv.world.scenarios import WorldSpec
 
 JSON = typer.Option(False, "--json", help="Print one JSON object on stdout.")
@@ -66,34 +68,23 @@ def plants(json_out: bool = JSON,
 
 
 @command
-@with_specs(world=WorldSpec)
-def scan(world: WorldSpec, plant: str = typer.Option(..., help="Built-in id (T3) or a mesh."),
-         views: str = typer.Option(..., help="Candidate view indices, e.g. 0,11,22."),
-         pose: str = typer.Option("0,0,0", help="Plant pose DX,DY,THETA_DEG."),
-         out: Path | None = typer.Option(None, help="Write the fused cloud to this PLY."),
-         json_out: bool = JSON, units: str | None = UNITS,
-         seed: int = typer.Option(0, min=0, help="Seed of the sensor noise (RW)."),
-         sensor: str | None = SENSOR) -> None:
+@with_specs(world=WorldSpec, scan=Scan)
+def scan(world: WorldSpec, scan: Scan, json_out: bool = JSON,
+         out: Path | None = typer.Option(None, help="Write the fused cloud to this PLY.")) -> None:
     """Simulate the camera (or drive the --sensor) at candidate views and fuse the clouds."""
     from sslnbv.env.factory import scan_views
     from sslnbv.geometry.cloud import write_ply
 
-    try:
-        dx, dy, theta = (float(x) for x in pose.split(","))
-        indices = [int(v) for v in _csv(views)]
-    except ValueError:
-        raise ValueError("--pose needs DX,DY,THETA_DEG and --views integers, e.g. "
-                                 "--pose 0.02,-0.04,40 --views 0,11,22") from None
     if out is not None and out.is_dir():
         raise IsADirectoryError(f"--out {out} is a folder; give a PLY file name")
-    state = scan_views(world.build(), plant, indices, (dx, dy, theta), seed, units, sensor)
+    state = scan_views(world.build(), scan)
     if out is not None:
         write_ply(out, state.accumulated)
     result = {"points": int(len(state.accumulated)), "ig": [round(g, 6) for g in state.ig],
               "recon_ratio": [round(r, 6) for r in state.recon_ratio]}
     if json_out:
         return emit_json(result)
-    for i, v in enumerate(indices):
+    for i, v in enumerate(scan.views):
         ratio = f"   R {state.recon_ratio[i]:.4f}" if state.recon_ratio else ""
         console.print(f"view {v:3d}: IG {state.ig[i]:.4f}{ratio}")
     console.print(f"fused cloud: {result['points']} points")
@@ -359,25 +350,16 @@ def bench(json_out: bool = JSON, quick: bool = typer.Option(False, help="A fast 
 
 
 @command
-@with_specs(world=WorldSpec, defaults={"scenario": "rw"})
-def import_bag(world: WorldSpec,
+@with_specs(world=WorldSpec, topics=BagTopics, defaults={"scenario": "rw"})
+def import_bag(world: WorldSpec, topics: BagTopics,
                bag: Path = typer.Argument(..., help="A ROS 1 .bag or a ROS 2 bag folder."),
-               frame: str = typer.Option(..., help="TF frame of the candidate views."),
-               out: Path = typer.Option(..., help="Dataset directory to write."),
-               cloud_topic: str | None = typer.Option(None, help="PointCloud2 topic."),
-               depth_topic: str | None = typer.Option(None, help="Depth Image topic."),
-               camera_info_topic: str | None = typer.Option(None, help="Its CameraInfo."),
-               plant: str = typer.Option("plant", help="The plant's name in the dataset."),
-               pose: str = typer.Option("pose0", help="The plant pose's name."),
-               max_offset: float = typer.Option(0.05, help="Metres: captures farther from "
-                                                "every candidate view are not used.")) -> None:
+               out: Path = typer.Option(..., help="Dataset directory to write.")) -> None:
     """Import a ROS bag (PointCloud2 or depth + CameraInfo, /tf, /tf_static) as a dataset;
     --scenario's filters are applied (default here: rw) and --views-file is in --frame."""
-    from sslnbv.world.rosbag import BagTopics, bag_to_dataset
+    from sslnbv.world.rosbag import bag_to_dataset
 
     scen = world.build()
-    topics = BagTopics(frame, cloud_topic, depth_topic, camera_info_topic, max_offset)
-    matched = bag_to_dataset(bag, out, scen, topics, plant, pose)
+    matched = bag_to_dataset(bag, out, scen, topics)
     missing = sorted(set(range(scen.n_candidates)) - set(matched))
     console.print(f"dataset written to {out}: {len(matched)} of {scen.n_candidates} views"
                   + (f"; no capture for views {missing}" if missing else ""))

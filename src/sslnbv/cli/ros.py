@@ -8,10 +8,10 @@ import typer
 
 from sslnbv.cli.app import command
 from sslnbv.cli.specs import with_specs
-from sslnbv.evaluation.crossval import EvalConfig
+from sslnbv.evaluation.protocol import EvalConfig
 from sslnbv.planners.base import PlannerSpec
 from sslnbv.progress import console
-from sslnbv.ros.sim import ArmModel
+from sslnbv.ros.params import ArmModel
 from sslnbv.world.scenarios import WorldSpec
 
 ROS_ARGS = typer.Argument(None, help="ROS remappings and private parameters, e.g. "

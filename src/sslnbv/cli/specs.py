@@ -52,6 +52,8 @@ def spec_parameters(cls: type, hide: tuple[str, ...] = (), defaults: dict[str, A
         owner = _owner(cls, path)
         required = f.default is MISSING and f.default_factory is MISSING
         default: Any = (defaults or {}).get(f.name, ... if required else f.default)
+        if f.metadata.get("parse") and isinstance(default, tuple):  # as the user types it
+            default = ",".join(map(str, default))
         params.append(inspect.Parameter(
             f.name, inspect.Parameter.KEYWORD_ONLY,
             default=typer.Option(default, _flag(f), help=_help(owner, f)),
@@ -83,6 +85,15 @@ def _owner(cls: type, path: tuple[str, ...]) -> type:
     return cls
 
 
+def _parsed(parsers: dict[str, Callable[[str], Any]], name: str, value: Any) -> Any:
+    if name not in parsers or not isinstance(value, str):
+        return value
+    try:
+        return parsers[name](value)
+    except ValueError as err:  # the flag names the field in _in_flags
+        raise ValueError(f"{name} {err}") from None
+
+
 def with_specs(hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = None,
                **specs: type) -> Callable[[Callable], Callable]:
     """Decorate a command whose parameters named in ``specs`` are those specs: the
@@ -103,10 +114,9 @@ def with_specs(hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = Non
             built = {}
             for name, cls in specs.items():
                 values = {p.name: kwargs.pop(p.name) for p in added[name]}
-                values = {k: parsers[k](v) if k in parsers and isinstance(v, str) else v
-                          for k, v in values.items()}
                 try:
-                    built[name] = build_specs((cls,), values)[0]
+                    built[name] = build_specs((cls,), {k: _parsed(parsers, k, v)
+                                                       for k, v in values.items()})[0]
                 except ValueError as err:
                     raise _in_flags(err, cls) from None
             return fn(**kwargs, **built)

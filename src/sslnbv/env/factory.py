@@ -9,6 +9,7 @@ import numpy as np
 
 from sslnbv.env.cycle import CycleState, ReconstructionCycle, organ_weight_table
 from sslnbv.geometry.metrics import get_label
+from sslnbv.spec import Spec, floats, ints, option
 from sslnbv.world.ground_truth import ground_truth_cloud, ground_truth_organs
 from sslnbv.world.mesh import PlantMesh
 from sslnbv.world.meshfile import UNIT_SCALE_M
@@ -141,24 +142,45 @@ def dataset_placements(root: Path, plant: str) -> list[str]:
     return found
 
 
-def scan_views(scenario: Scenario, plant: str, views: list[int],
-               pose: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
-               units: str | None = None, sensor: str | None = None) -> CycleState:
-    """One cycle of ``plant`` through ``views`` in order (``sslnbv scan``): the plant
-    moved by ``pose`` = (dx m, dy m, theta deg) from the scenario's base; its state."""
-    if not views:
-        raise ValueError("views needs at least one view index")
-    bad = [v for v in views if not 0 <= v < scenario.n_candidates]
+@dataclass(frozen=True)
+class Scan(Spec):
+    """One plant captured at chosen candidate views, in order (``sslnbv scan``)."""
+
+    plant: str = option()
+    """Built-in id (T3) or a mesh file."""
+    views: tuple[int, ...] = option(parse=ints)
+    """Candidate view indices, e.g. 0,11,22."""
+    pose: tuple[float, ...] = option((0.0, 0.0, 0.0), parse=floats)
+    """Plant pose DX,DY,THETA_DEG: moved (m) and turned (degrees) from the scenario's base."""
+    seed: int = option(0, low=0)
+    """Seed of the sensor noise (RW)."""
+    units: str | None = None
+    """m or mm, where a mesh file does not say."""
+    sensor: str | None = None
+    """A robot instead of the simulator: module:factory or file.py:factory."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if len(self.pose) != 3:
+            raise ValueError(f"pose needs DX,DY,THETA_DEG, e.g. 0.02,-0.04,40; got {self.pose}")
+        if not self.views:
+            raise ValueError("views needs at least one view index")
+
+
+def scan_views(scenario: Scenario, scan: Scan) -> CycleState:
+    """The cycle of ``scan`` in ``scenario``; its state after the last view."""
+    bad = [v for v in scan.views if not 0 <= v < scenario.n_candidates]
     if bad:
         raise ValueError(f"views {','.join(map(str, bad))} out of range: the scenario has "
                          f"views 0..{scenario.n_candidates - 1}")
     base = np.asarray(scenario.plant_base_m)
-    placement = Placement((base[0] + pose[0], base[1] + pose[1], base[2]), pose[2])
-    factory = CycleFactory(scenario, (plant,), units=units, sensor=sensor)
+    dx, dy, theta = scan.pose
+    placement = Placement((base[0] + dx, base[1] + dy, base[2]), theta)
+    factory = CycleFactory(scenario, (scan.plant,), units=scan.units, sensor=scan.sensor)
     factory.check_plants(placement)
-    cycle = factory.simulate(plant, placement, np.random.default_rng(seed))
-    state = cycle.reset(views[0])
-    for v in views[1:]:
+    cycle = factory.simulate(scan.plant, placement, np.random.default_rng(scan.seed))
+    state = cycle.reset(scan.views[0])
+    for v in scan.views[1:]:
         state = cycle.step(v)
     return state
 

@@ -15,15 +15,14 @@ from sslnbv.evaluation.backends import EpisodeBatch, get_backend
 from sslnbv.evaluation.harness import (
     CycleRecord,
     Episode,
-    StopRule,
     plan_episodes,
     write_results,
 )
 from sslnbv.evaluation.journal import JOURNAL_NAME, Journal
+from sslnbv.evaluation.protocol import EvalConfig
 from sslnbv.learning.checkpoint import checkpoint_label, checkpoint_meta
 from sslnbv.planners.base import PlannerSpec, check_planner
-from sslnbv.ray_support import Execution
-from sslnbv.spec import Spec, build_specs, option, recorded
+from sslnbv.spec import build_specs, recorded
 from sslnbv.world.dataset import read_dataset_meta
 from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Scenario
@@ -37,78 +36,6 @@ def fold_sets(scenario: Scenario, folds: Sequence[int] | None,
         return {1: plants}
     chosen = folds or list(range(1, len(scenario.folds) + 1))
     return {k: scenario.test_plants(k) for k in chosen}
-
-
-def _ints(text: str) -> tuple[int, ...]:
-    return tuple(int(t) for t in _items(text))
-
-
-def _items(text: str) -> tuple[str, ...]:
-    return tuple(t.strip() for t in text.split(",") if t.strip())
-
-
-def organ_weights(text: str) -> dict[str, float]:
-    """``fruit=5,flower=2`` -> ``{"fruit": 5.0, "flower": 2.0}``."""
-    weights = {}
-    for item in _items(text):
-        organ, _, value = item.partition("=")
-        try:
-            weights[organ.strip()] = float(value)
-        except ValueError:
-            raise ValueError(f"organ weights are ORGAN=WEIGHT pairs, e.g. fruit=5,flower=2; "
-                             f"got {item!r}") from None
-    return weights
-
-
-@dataclass(frozen=True)
-class EvalConfig(Spec):
-    """The protocol of an evaluation besides the scenario and the planner (sections
-    2.2.1, 2.2.2, 2.3.1): which cycles, what they measure, where they run.
-
-    A checkpoint trained on one of its fold's test plants is refused unless
-    ``allow_seen_plants`` (a deliberate check on training plants). The stopping rules and
-    ``organ_weights`` go beyond the paper's protocol (its section 4.2): their defaults
-    are the paper's (n views a cycle, every point counted alike).
-    """
-
-    folds: tuple[int, ...] | None = option(None, low=1, parse=_ints)
-    """Folds to run, e.g. 1,3 (default: all of the scenario's)."""
-    reps: int = option(50, low=1)
-    """Cycles per fold."""
-    plants: tuple[str, ...] | None = option(None, parse=_items)
-    """Test plants instead of the folds' (ids or mesh files): one fold of these."""
-    dataset: Path | None = option(None, record="both")
-    """Replay this pre-collected dataset instead of simulating."""
-    seed: int = option(0, low=0, record="both")
-    """Seed of the episodes: plant poses and start views, paired across planners."""
-    units: str | None = option(None, choices=("m", "mm"), record="key")
-    """m or mm, where a mesh file does not say."""
-    label: str | None = option(None, record="key")
-    """IG label the cycles measure (runs.csv column label) and ig-oracle maximises: share
-    (Eq. 2), count, log_count, growth; default: the checkpoint's, else share."""
-    sensor: str | None = option(None, record="key")
-    """A robot instead of the simulator: module:factory or file.py:factory, factory
-    (scenario) -> a driver with move_to(pose) and capture() (docs: sensor.md)."""
-    allow_seen_plants: bool = False
-    """Evaluate a checkpoint on plants it was trained on (refused otherwise)."""
-    stop_gain_ratio: float | None = option(None, low=0.0, high=1.0, record="both")
-    """End a cycle early when the planner's best gain falls under this share of the
-    cycle's peak (e.g. 0.8; :class:`~sslnbv.evaluation.harness.StopRule`)."""
-    distance_budget_m: float | None = option(None, low=0.0, flag="distance-budget",
-                                             record="both")
-    """End a cycle rather than move the camera past this path length (m)."""
-    organ_weights: dict[str, float] | None = option(None, parse=organ_weights, record="both")
-    """Weight captured points by organ in the IG label, e.g. fruit=5 (others 1; what
-    ig-oracle maximises)."""
-    execution: Execution = option(default_factory=Execution)
-    """Where the cycles run."""
-    redo: bool = option(False, cli=False)
-    """Discard the cycles kept in the output directory (``records.jsonl``) and run them
-    all again, even where they answer the same question (``sslnbv experiment --force``)."""
-
-    @property
-    def stop(self) -> StopRule:
-        return StopRule(self.stop_gain_ratio, self.distance_budget_m)
 
 
 def evaluate_planner(scenario: Scenario, planner: str, out_dir: Path, *,

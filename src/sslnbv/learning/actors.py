@@ -28,7 +28,7 @@ import torch
 
 from sslnbv.env import ReconstructionCycle
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME
-from sslnbv.learning.config import NetworkConfig, SSLConfig
+from sslnbv.learning.config import ActorConfig, NetworkConfig, SSLConfig
 from sslnbv.learning.exploration import epsilon_greedy, epsilon_schedule
 from sslnbv.learning.losses import weak_target
 from sslnbv.learning.network import PCNBVNet, pick_device, predict_ig, sample_points
@@ -49,26 +49,10 @@ from sslnbv.learning.trainer import (
     evaluate_cycles,
     make_rngs,
 )
-from sslnbv.ray_support import Execution
-from sslnbv.spec import Spec, option
 
 ACTOR_COLUMNS = (*METRIC_COLUMNS, "actor", "staleness")
 """``metrics.csv`` of the k-actor mode: the sequential columns, the actor that chose the
 sample and the staleness of the weights it was chosen with (in Adam steps)."""
-
-
-@dataclass(frozen=True)
-class ActorConfig(Spec):
-    """How many robots feed the learner, and how often they get its weights."""
-
-    actors: int = option(1, low=0)
-    """k robots, each with its own simulated plant and copy of the weights, feeding one
-    learner (0: the sequential loop; 1 is the same run through the actor machinery)."""
-    sync_every: int = option(1, low=1)
-    """Rounds (one motion of every actor) between refreshes of the actors' weights."""
-    execution: Execution = option(default_factory=Execution)
-    """local: the actors take turns in this process; ray: one Ray actor each, in
-    parallel (:mod:`sslnbv.ray_support`)."""
 
 
 @dataclass(frozen=True)

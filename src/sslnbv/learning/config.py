@@ -16,6 +16,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+from sslnbv.ray_support import Execution
+from sslnbv.spec import Spec, option
+
 C = TypeVar("C")
 
 
@@ -173,6 +176,20 @@ class OfflineConfig:
     checkpoint_every: int = 500
     """During collection, checkpoint at the first cycle end after every this many samples
     (then after every epoch)."""
+
+
+@dataclass(frozen=True)
+class ActorConfig(Spec):
+    """How many robots feed the learner, and how often they get its weights."""
+
+    actors: int = option(1, low=0)
+    """k robots, each with its own simulated plant and copy of the weights, feeding one
+    learner (0: the sequential loop; 1 is the same run through the actor machinery)."""
+    sync_every: int = option(1, low=1)
+    """Rounds (one motion of every actor) between refreshes of the actors' weights."""
+    execution: Execution = option(default_factory=Execution)
+    """local: the actors take turns in this process; ray: one Ray actor each, in
+    parallel (:mod:`sslnbv.ray_support`)."""
 
 
 _FAST_NET = {"n_points": 256, "knn": 8, "growth": 8, "prep_channels": 16, "mlp1": (256, 256),

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from sslnbv.geometry.pose import Pose
+from sslnbv.spec import Spec, option
 
 OPTICAL_IN_BODY = Pose(np.zeros(3), np.array([-0.5, 0.5, -0.5, 0.5]))
 """A RealSense's ``camera_depth_optical_frame`` in its ``camera_depth_frame`` (REP 103:
@@ -63,3 +64,24 @@ class RosParams:
             raise ValueError(f"ROS parameter ~{name} = {value!r}: expected a "
                              f"{type(getattr(cls, name)).__name__}")
         return replace(cls(), **{k: type(getattr(cls, k))(v) for k, v in values.items()})
+
+
+@dataclass(frozen=True)
+class ArmModel(Spec):
+    """The simulated arm and camera driver (ours: an industrial arm's repeatability plus
+    a hand-eye calibration error, a RealSense's stream rate)."""
+
+    motion_time_s: float = option(1.0, low=0.0, flag="motion-time")
+    """Seconds from a goal to arrival."""
+    position_sigma_m: float = option(0.001, low=0.0, flag="position-noise")
+    """Pose noise: standard deviation of the landing position per axis, m."""
+    rotation_sigma_deg: float = option(0.2, low=0.0, flag="rotation-noise")
+    """Pose noise: standard deviation of the landing orientation per axis, degrees."""
+    reach_m: float = option(1.6, low=1e-9, flag="reach")
+    """Goals farther than this from the base origin are refused (m)."""
+    cloud_rate_hz: float = option(5.0, low=1e-9, cli=False)
+    """Clouds per second while at rest."""
+    tf_rate_hz: float = option(20.0, low=1e-9, cli=False)
+    """Transforms per second while moving."""
+    late_tf_s: float = option(0.3, low=0.0, cli=False)
+    """Delay of the transform under a ``late-tf`` fault."""

@@ -34,8 +34,7 @@ from sslnbv.env.factory import load_plant_model
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.pose import Pose
 from sslnbv.ros.convert import fill_cloud, fill_stamp, fill_transform
-from sslnbv.ros.params import OPTICAL_IN_BODY, RosParams
-from sslnbv.spec import Spec, option
+from sslnbv.ros.params import OPTICAL_IN_BODY, ArmModel, RosParams
 from sslnbv.world.scenarios import Scenario
 from sslnbv.world.sensor import DepthCamera, RaycastScene, place_mesh
 
@@ -47,27 +46,6 @@ FAULTS = ("ignore", "unreachable", "no-tf", "late-tf", "wrong-frame")
 """What can go wrong at a goal: never answered, refused, clouds without a transform, the
 transform ``late_tf_s`` after its cloud, clouds in ``camera_link`` instead of the optical
 frame."""
-
-
-@dataclass(frozen=True)
-class ArmModel(Spec):
-    """The simulated arm and camera driver (ours: an industrial arm's repeatability plus
-    a hand-eye calibration error, a RealSense's stream rate)."""
-
-    motion_time_s: float = option(1.0, low=0.0, flag="motion-time")
-    """Seconds from a goal to arrival."""
-    position_sigma_m: float = option(0.001, low=0.0, flag="position-noise")
-    """Pose noise: standard deviation of the landing position per axis, m."""
-    rotation_sigma_deg: float = option(0.2, low=0.0, flag="rotation-noise")
-    """Pose noise: standard deviation of the landing orientation per axis, degrees."""
-    reach_m: float = option(1.6, low=1e-9, flag="reach")
-    """Goals farther than this from the base origin are refused (m)."""
-    cloud_rate_hz: float = option(5.0, low=1e-9, cli=False)
-    """Clouds per second while at rest."""
-    tf_rate_hz: float = option(20.0, low=1e-9, cli=False)
-    """Transforms per second while moving."""
-    late_tf_s: float = option(0.3, low=0.0, cli=False)
-    """Delay of the transform under a ``late-tf`` fault."""
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from sslnbv.geometry.pose import Pose
+from sslnbv.spec import Spec, option
 from sslnbv.world.dataset import collect_dataset
 from sslnbv.world.robot import SensorSource
 from sslnbv.world.scenarios import Scenario
@@ -34,27 +35,32 @@ DEPTH_SCALE = {"32FC1": (np.float32, 1.0), "16UC1": (np.uint16, 1e-3), "mono16":
 
 
 @dataclass(frozen=True)
-class BagTopics:
-    """What to read from a bag."""
+class BagTopics(Spec):
+    """What to read from a bag, and the names it takes in the dataset."""
 
-    frame: str
+    frame: str = option()
     """The TF frame the candidate views are given in (the robot base or world)."""
     cloud_topic: str | None = None
     """sensor_msgs/PointCloud2 in the camera's optical frame."""
     depth_topic: str | None = None
     """sensor_msgs/Image with depth (32FC1 in m, 16UC1 in mm), instead of clouds."""
-    info_topic: str | None = None
+    info_topic: str | None = option(None, flag="camera-info-topic")
     """sensor_msgs/CameraInfo of the depth images."""
-    max_offset_m: float = 0.05
-    """A capture farther than this from every candidate position is not used."""
-    tf_tolerance_s: float = 0.5
+    max_offset_m: float = option(0.05, low=0.0, flag="max-offset")
+    """A capture farther than this from every candidate position (m) is not used."""
+    tf_tolerance_s: float = option(0.5, low=0.0, cli=False)
     """A moving transform is looked up at most this far from a capture's stamp."""
+    plant: str = "plant"
+    """The plant's name in the dataset."""
+    pose: str = "pose0"
+    """The plant pose's name in the dataset."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if (self.cloud_topic is None) == (self.depth_topic is None):
-            raise ValueError("give --cloud-topic or --depth-topic (with --camera-info-topic)")
+            raise ValueError("give cloud_topic or depth_topic (with info_topic)")
         if self.depth_topic is not None and self.info_topic is None:
-            raise ValueError("--depth-topic needs --camera-info-topic for the intrinsics")
+            raise ValueError("depth_topic needs info_topic for the intrinsics")
 
 
 @dataclass
@@ -133,19 +139,21 @@ class BagPlayback:
         return self._frames.get(self._at) if self._at is not None else None
 
 
-def bag_to_dataset(bag: Path, out_dir: Path, scenario: Scenario, topics: BagTopics,
-               plant: str = "plant", placement: str = "pose0") -> dict[int, float]:
+def bag_to_dataset(bag: Path, out_dir: Path, scenario: Scenario, topics: BagTopics
+                   ) -> dict[int, float]:
     """Write the dataset ``out_dir`` (views ``scenario.candidates()``) from one bag of one
-    plant placement; returns the matched views and their capture's distance (m)."""
+    plant placement (``topics.plant``, ``topics.pose``); returns the matched views and
+    their capture's distance (m)."""
     frames = read_captures(Path(bag), topics)
     matched = match_views(frames, scenario.candidates(), topics.max_offset_m)
     if not matched:
         raise ValueError(f"{bag}: none of its {len(frames)} captures lies within "
-                         f"{topics.max_offset_m} m of a candidate view; check --frame and "
-                         "--views-file (the views must be in that frame)")
+                         f"{topics.max_offset_m} m of a candidate view; check the frame "
+                         f"{topics.frame!r} and the views file (the views must be in it)")
     playback = BagPlayback({i: frames[k] for i, (k, _) in matched.items()},
                            scenario.candidates())
-    collect_dataset(out_dir, scenario, {(plant, placement): SensorSource(playback, scenario)})
+    collect_dataset(out_dir, scenario,
+                    {(topics.plant, topics.pose): SensorSource(playback, scenario)})
     return {i: d for i, (_, d) in sorted(matched.items())}
 
 

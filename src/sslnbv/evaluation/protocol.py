@@ -1,0 +1,81 @@
+"""The protocol of an evaluation (sections 2.2.1, 2.2.2, 2.3.1) as a spec: which cycles,
+what they measure, where they run. Light to import: the command line builds its options
+from it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from sslnbv.ray_support import Execution
+from sslnbv.spec import Spec, ints, items, option
+
+if TYPE_CHECKING:
+    from sslnbv.evaluation.harness import StopRule
+
+
+def organ_weights(text: str) -> dict[str, float]:
+    """``fruit=5,flower=2`` -> ``{"fruit": 5.0, "flower": 2.0}``."""
+    weights = {}
+    for item in items(text):
+        organ, _, value = item.partition("=")
+        try:
+            weights[organ.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"organ weights are ORGAN=WEIGHT pairs, e.g. fruit=5,flower=2; "
+                             f"got {item!r}") from None
+    return weights
+
+
+@dataclass(frozen=True)
+class EvalConfig(Spec):
+    """The protocol of an evaluation besides the scenario and the planner (sections
+    2.2.1, 2.2.2, 2.3.1): which cycles, what they measure, where they run.
+
+    A checkpoint trained on one of its fold's test plants is refused unless
+    ``allow_seen_plants`` (a deliberate check on training plants). The stopping rules and
+    ``organ_weights`` go beyond the paper's protocol (its section 4.2): their defaults
+    are the paper's (n views a cycle, every point counted alike).
+    """
+
+    folds: tuple[int, ...] | None = option(None, low=1, parse=ints)
+    """Folds to run, e.g. 1,3 (default: all of the scenario's)."""
+    reps: int = option(50, low=1)
+    """Cycles per fold."""
+    plants: tuple[str, ...] | None = option(None, parse=items)
+    """Test plants instead of the folds' (ids or mesh files): one fold of these."""
+    dataset: Path | None = option(None, record="both")
+    """Replay this pre-collected dataset instead of simulating."""
+    seed: int = option(0, low=0, record="both")
+    """Seed of the episodes: plant poses and start views, paired across planners."""
+    units: str | None = option(None, choices=("m", "mm"), record="key")
+    """m or mm, where a mesh file does not say."""
+    label: str | None = option(None, record="key")
+    """IG label the cycles measure (runs.csv column label) and ig-oracle maximises: share
+    (Eq. 2), count, log_count, growth; default: the checkpoint's, else share."""
+    sensor: str | None = option(None, record="key")
+    """A robot instead of the simulator: module:factory or file.py:factory, factory
+    (scenario) -> a driver with move_to(pose) and capture() (docs: sensor.md)."""
+    allow_seen_plants: bool = False
+    """Evaluate a checkpoint on plants it was trained on (refused otherwise)."""
+    stop_gain_ratio: float | None = option(None, low=0.0, high=1.0, record="both")
+    """End a cycle early when the planner's best gain falls under this share of the
+    cycle's peak (e.g. 0.8; :class:`~sslnbv.evaluation.harness.StopRule`)."""
+    distance_budget_m: float | None = option(None, low=0.0, flag="distance-budget",
+                                             record="both")
+    """End a cycle rather than move the camera past this path length (m)."""
+    organ_weights: dict[str, float] | None = option(None, parse=organ_weights, record="both")
+    """Weight captured points by organ in the IG label, e.g. fruit=5 (others 1; what
+    ig-oracle maximises)."""
+    execution: Execution = option(default_factory=Execution)
+    """Where the cycles run."""
+    redo: bool = option(False, cli=False)
+    """Discard the cycles kept in the output directory (``records.jsonl``) and run them
+    all again, even where they answer the same question (``sslnbv experiment --force``)."""
+
+    @property
+    def stop(self) -> StopRule:
+        from sslnbv.evaluation.harness import StopRule
+
+        return StopRule(self.stop_gain_ratio, self.distance_budget_m)
