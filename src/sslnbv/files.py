@@ -4,10 +4,14 @@ one process at a time (any layer may use this module)."""
 from __future__ import annotations
 
 import fcntl
+import json
 import os
-from collections.abc import Iterator
-from contextlib import contextmanager
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
+from typing import Any
 
 LOCK_NAME = ".lock"
 """The lock file inside a held directory; it holds the owner's pid."""
@@ -73,3 +77,172 @@ def remove_stale_temporaries(path: Path) -> list[Path]:
     for p in stale:
         p.unlink(missing_ok=True)
     return stale
+
+
+JOB_NAME = "job.json"
+"""The identity of the job a run directory holds (:class:`RunDirectory`)."""
+ASIDE_PREFIX = ".replaced-"
+"""Folder inside a run directory holding the run an ``overwrite`` is replacing."""
+
+
+class RunDirectory:
+    """The run-directory protocol of every command that writes a run.
+
+    On :meth:`open` (or entering the ``with`` block): the directory is held
+    (:func:`held_directory`, one process at a time); the job it holds is read from
+    :data:`JOB_NAME` (or, for a directory written before job files, from ``adopt``); a
+    directory holding a run (files matching ``outputs``) of another job is refused unless
+    ``overwrite``; a run of the same job is continued where ``resume`` (else refused unless
+    ``overwrite``). With ``overwrite`` the old run's files (snapshots included: every file
+    matching ``outputs``) are moved aside into ``.replaced-<pid>/``, not deleted: they are
+    removed by :meth:`commit`, once the new run has finished, and put back by
+    :meth:`abort` where it fails. A run killed on the way leaves them aside; the next run
+    that finishes in the directory removes them. Call everything that can refuse the job
+    (arguments, files, plants) *before* opening.
+
+    Parameters
+    ----------
+    path : path
+        The run directory (created when missing).
+    kind : str
+        The command writing it (``train``, ``evaluate``, ...): part of the identity.
+    job : dict
+        JSON-able identity of the job: what fixes its results.
+    outputs : tuple of str
+        Glob patterns of the files a run of this kind writes.
+    """
+
+    def __init__(self, path: str | Path, kind: str, job: dict[str, Any],
+                 outputs: tuple[str, ...], *, overwrite: bool = False, resume: bool = True,
+                 adopt: Callable[[Path], dict[str, Any] | None] | None = None,
+                 option: str = "--out") -> None:
+        self.path, self.kind, self.outputs = Path(path), kind, outputs
+        self.job = json.loads(json.dumps({"command": kind, **job}, sort_keys=True))
+        self.overwrite, self.resume, self.adopt, self.option = overwrite, resume, adopt, option
+        self.aside: Path | None = None
+        self._stack: ExitStack | None = None
+
+    def __enter__(self) -> RunDirectory:
+        return self.open()
+
+    def __exit__(self, kind: Any, err: Any, tb: Any) -> None:
+        if err is None:
+            self.commit()
+        else:
+            self.abort()
+
+    def held(self) -> list[Path]:
+        """The files of a run of this kind in the directory."""
+        return sorted({p for pattern in self.outputs for p in self.path.glob(pattern)
+                       if p.is_file()})
+
+    def previous_job(self) -> dict[str, Any] | None:
+        """The identity of the job the directory holds (None: none recorded)."""
+        path = self.path / JOB_NAME
+        if path.is_file():
+            try:
+                data = json.loads(path.read_text())
+            except ValueError:
+                raise ValueError(f"{path} is damaged (not JSON): delete it if the folder "
+                                 f"holds nothing you need, or choose another folder") from None
+            return data.get("job") if isinstance(data, dict) else None
+        if self.adopt is not None and self.held():
+            found = self.adopt(self.path)
+            return None if found is None else json.loads(json.dumps(
+                {"command": self.kind, **found}, sort_keys=True))
+        return None
+
+    def open(self) -> RunDirectory:
+        """Hold the directory, check what it holds, set a replaced run aside, record the
+        job."""
+        stack = ExitStack()
+        stack.enter_context(held_directory(self.path, self.option))
+        try:
+            held = self.held()
+            previous = self.previous_job()
+            if held and (previous != self.job or not self.resume):
+                if not self.overwrite:
+                    raise FileExistsError(self._refusal(previous, held))
+                self._set_aside(held)
+            atomic_write_text(self.path / JOB_NAME, json.dumps(
+                {"job": self.job, "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                 "pid": os.getpid()}, indent=1, sort_keys=True) + "\n")
+        except BaseException:
+            stack.close()
+            raise
+        self._stack = stack
+        return self
+
+    def _refusal(self, previous: dict[str, Any] | None, held: list[Path]) -> str:
+        names = ", ".join(p.name for p in held[:4]) + (", ..." if len(held) > 4 else "")
+        if previous == self.job:
+            return (f"{self.path} already holds this {self.kind} run ({names}): continue it "
+                    f"with resume, replace it with overwrite, or choose another folder")
+        if previous is None:
+            what = f"a {self.kind} run of unrecorded job ({names})"
+        else:
+            what = f"another {previous.get('command', self.kind)} job ({_difference(previous, self.job)})"
+        return (f"{self.path} holds {what}: choose another folder, or replace it with "
+                f"overwrite")
+
+    def _set_aside(self, held: list[Path]) -> None:
+        self.aside = self.path / f"{ASIDE_PREFIX}{os.getpid()}"
+        if self.aside.exists():
+            shutil.rmtree(self.aside)
+        job_file = self.path / JOB_NAME
+        for p in [*held, *([job_file] if job_file.is_file() else [])]:
+            target = self.aside / p.relative_to(self.path)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(p, target)
+
+    def commit(self) -> None:
+        """The new run finished: remove the runs set aside (this one's and a killed
+        one's), release the directory."""
+        try:
+            for old in self.path.glob(f"{ASIDE_PREFIX}*"):
+                shutil.rmtree(old, ignore_errors=True)
+        finally:
+            self.close()
+
+    def abort(self) -> None:
+        """The new run failed: put back the run it was replacing, release the directory."""
+        try:
+            if self.aside is not None and self.aside.is_dir():
+                for p in self.held():
+                    p.unlink(missing_ok=True)
+                (self.path / JOB_NAME).unlink(missing_ok=True)
+                for p in sorted(q for q in self.aside.rglob("*") if q.is_file()):
+                    target = self.path / p.relative_to(self.aside)
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(p, target)
+                shutil.rmtree(self.aside, ignore_errors=True)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Release the directory (kept as it is)."""
+        if self._stack is not None:
+            self._stack.close()
+            self._stack = None
+
+
+def _difference(previous: dict[str, Any], job: dict[str, Any]) -> str:
+    """What differs between two job identities, as ``key: old here, new asked``."""
+    keys = sorted(k for k in set(previous) | set(job) if previous.get(k) != job.get(k))
+
+    def short(v: Any) -> str:
+        text = json.dumps(v)
+        return text if len(text) <= 40 else text[:37] + "..."
+
+    return "; ".join(f"{k}: {short(previous.get(k))} there, {short(job.get(k))} asked"
+                     for k in keys[:3]) or "unrecorded"
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

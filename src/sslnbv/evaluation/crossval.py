@@ -20,6 +20,7 @@ from sslnbv.evaluation.harness import (
     write_results,
 )
 from sslnbv.evaluation.journal import JOURNAL_NAME, Journal
+from sslnbv.files import RunDirectory
 from sslnbv.learning.checkpoint import checkpoint_label, load_checkpoint
 from sslnbv.planners.base import check_planner
 from sslnbv.world.dataset import read_dataset_meta
@@ -103,6 +104,10 @@ class EvalConfig:
     redo: bool = False
     """Discard the cycles kept in the output directory (``records.jsonl``) and run them
     all again, even where they answer the same question (``sslnbv experiment --force``)."""
+    overwrite: bool = False
+    """Replace the results of another job in the output directory (a different planner,
+    seed, label, ...), refused otherwise. The old results are set aside and removed only
+    once the new evaluation has finished (:class:`~sslnbv.files.RunDirectory`)."""
 
     @property
     def stop(self) -> StopRule:
@@ -125,8 +130,12 @@ def run_evaluation(scenario: Scenario, planner: str, out_dir: Path, config: Eval
     a progress bar). Cycles are kept as they finish (:mod:`~sslnbv.evaluation.journal`):
     a rerun into ``out_dir`` runs only the ones missing."""
     job = prepare_evaluation(scenario, planner, out_dir, config)
-    run_jobs([job], config, f"{planner} on {scenario.name}", progress)
-    summary = finish_evaluation(job)
+    try:
+        run_jobs([job], config, f"{planner} on {scenario.name}", progress)
+        summary = finish_evaluation(job)
+    except BaseException:
+        job.release(failed=True)
+        raise
     if compare:
         from sslnbv.evaluation.figures import plot_recon_curves
 
@@ -150,6 +159,15 @@ class EvalJob:
     journal: Journal
     wall_time_s: float = 0.0
     """Wall time of its cycles: with other jobs interleaved, the share that ended in its."""
+    run_dir: RunDirectory | None = None
+    """``out_dir`` held for the job until :func:`finish_evaluation`."""
+
+    def release(self, failed: bool = False) -> None:
+        """Let go of ``out_dir``: the job finished (a run it replaced is removed) or
+        ``failed`` (that run is put back)."""
+        if self.run_dir is not None:
+            self.run_dir.abort() if failed else self.run_dir.commit()
+            self.run_dir = None
 
 
 def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
@@ -172,11 +190,12 @@ def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
                            label=label, sensor=config.sensor, organ_weights=config.organ_weights)
     factory.check_plants()
     episodes = plan_episodes(scenario, sets, config.reps, config.seed, config.dataset)
+    key = _job_key(scenario, planner, config, label)
+    run_dir = hold_results(Path(out_dir), key, config.overwrite)
     journal_path = Path(out_dir) / JOURNAL_NAME
     if config.redo and journal_path.is_file():
         journal_path.unlink()
-    journal = Journal(Path(out_dir), _job_key(scenario, planner, config, label),
-                      _fold_keys(config, sets))
+    journal = Journal(Path(out_dir), key, _fold_keys(config, sets))
     batches = []
     for fold in sets:
         todo = [e for e in episodes if e.fold == fold and e not in journal.done]
@@ -184,7 +203,32 @@ def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
             batches.append(EpisodeBatch(factory, planner, todo, _planner_kwargs(config, fold),
                                         stop))
     return EvalJob(scenario, planner, Path(out_dir), config, sets, label, episodes, batches,
-                   journal)
+                   journal, run_dir=run_dir)
+
+
+RESULT_FILES = (JOURNAL_NAME, "summary.json", "runs.csv", "recon_ratio.png",
+                "recon_distance.png", "compare.png")
+"""What an evaluation writes into its directory: what ``overwrite`` replaces."""
+
+
+def hold_results(out_dir: Path, key: dict[str, Any], overwrite: bool) -> RunDirectory:
+    """``out_dir`` held for the evaluation job ``key`` (:class:`~sslnbv.files.RunDirectory`):
+    results of the same job (the code's commit aside: the journal starts those afresh) are
+    continued, another job's refused unless ``overwrite``."""
+    identity = {k: v for k, v in key.items() if k != "code"}
+
+    def journal_job(path: Path) -> dict[str, Any] | None:  # results without a job file
+        lines = (path / JOURNAL_NAME).read_text(errors="replace").splitlines()[:1] \
+            if (path / JOURNAL_NAME).is_file() else []
+        try:
+            job = json.loads(lines[0]).get("job") if lines else None
+        except (ValueError, AttributeError):
+            return None
+        return {k: v for k, v in job.items() if k != "code"} if isinstance(job, dict) \
+            else None
+
+    return RunDirectory(out_dir, "evaluate", identity, RESULT_FILES, overwrite=overwrite,
+                        resume=not overwrite, adopt=journal_job).open()
 
 
 def _planner_kwargs(config: EvalConfig, fold: int) -> dict[str, Any]:
@@ -259,7 +303,9 @@ def finish_evaluation(job: EvalJob) -> dict:
              "distance_budget_m": config.distance_budget_m,
              "organ_weights": config.organ_weights, "votes": config.votes,
              "mirror": config.mirror}
-    return write_results(job.out_dir, records, job.scenario.name, job.planner, extra)
+    summary = write_results(job.out_dir, records, job.scenario.name, job.planner, extra)
+    job.release()
+    return summary
 
 
 def _fold_checkpoint(config: EvalConfig, fold: int) -> Path:

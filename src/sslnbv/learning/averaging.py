@@ -66,6 +66,32 @@ def recompute_batchnorm(net: PCNBVNet, buffer: ReplayBuffer, batch_size: int) ->
     return n
 
 
+def run_identity(ckpt: dict) -> dict[str, Any]:
+    """What tells a checkpoint's run from another's: its ``provenance.run`` where it has
+    one (kept through resumes), else what it was trained on and its seed."""
+    prov = ckpt.get("provenance") or {}
+    if prov.get("run"):
+        return {"run": prov["run"]}
+    found = {"scenario": prov.get("scenario"), "fold": prov.get("fold"),
+             "plants": sorted(prov.get("plants") or []) or None,
+             "label": ckpt["train_config"].get("label"),
+             "seed": (ckpt.get("extra") or {}).get("rng_seed")}
+    return {k: v for k, v in found.items() if v is not None}
+
+
+def check_one_run(paths: list[str | Path], ckpts: list[dict]) -> None:
+    """Refuse snapshots of different runs: their average is no run's network, and its
+    provenance (the last one's) would not say what the others were trained on."""
+    first = run_identity(ckpts[0])
+    for path, ckpt in zip(paths[1:], ckpts[1:], strict=True):
+        other = run_identity(ckpt)
+        keys = sorted(k for k in set(first) & set(other) if first[k] != other[k])
+        if keys:
+            what = "; ".join(f"{k} {first[k]} vs {other[k]}" for k in keys)
+            raise ValueError(f"{paths[0]} and {path} are snapshots of different runs ({what})"
+                             f": average snapshots of one run")
+
+
 def average_checkpoints(paths: list[str | Path], out: str | Path,
                         device: torch.device | None = None) -> dict[str, Any]:
     """Write to ``out`` the checkpoint of the averaged network of ``paths`` (a run's
@@ -78,8 +104,8 @@ def average_checkpoints(paths: list[str | Path], out: str | Path,
     Raises
     ------
     ValueError
-        Fewer than two checkpoints, checkpoints of different methods, view sets or
-        network shapes, or a last one without its replay buffer.
+        Fewer than two checkpoints, checkpoints of different runs (:func:`run_identity`),
+        methods, view sets or network shapes, or a last one without its replay buffer.
     """
     if len(paths) < 2:
         raise ValueError(f"averaging needs at least two checkpoints, got {len(paths)}")
@@ -90,6 +116,7 @@ def average_checkpoints(paths: list[str | Path], out: str | Path,
         if len(values) > 1:
             raise ValueError(f"the checkpoints differ in {key} ({' vs '.join(sorted(values))})"
                              f": average snapshots of one run")
+    check_one_run(paths, ckpts)
     last = ckpts[-1]
     if not last["buffer"]:
         raise ValueError(f"{paths[-1]} keeps no replay buffer (a shipped network?): "

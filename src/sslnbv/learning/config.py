@@ -16,45 +16,59 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+from sslnbv.spec import Spec, check_fields, option
+
 C = TypeVar("C")
+
+PRECISIONS = ("fp32", "bf16", "auto")
+"""The arithmetic a network may train and predict in (:attr:`NetworkConfig.precision`)."""
 
 
 @dataclass(frozen=True)
-class NetworkConfig:
+class NetworkConfig(Spec):
     """The PC-NBV network (Zeng et al. 2020) as used by SSL-NBV, paper section 2.1.2.
 
     Widths not stated in the SSL-NBV paper come from the PC-NBV / PU-GAN design (see
     ``docs/references.md``, "PC-NBV network").
     """
 
-    n_points: int = 512
+    n_points: int = option(512, low=1)
     """Points sampled from the accumulated cloud P^a_t per forward pass (section 2.2.3)."""
-    knn: int = 16
+    knn: int = option(16, low=1)
     """k nearest neighbours (feature space, self excluded) of each dense EdgeConv block."""
-    growth: int = 12
+    growth: int = option(12, low=1)
     """Growth rate: channels added by each layer of a dense EdgeConv block."""
-    dense_layers: int = 3
+    dense_layers: int = option(3, low=1)
     """Layers per dense EdgeConv block."""
-    n_blocks: int = 4
+    n_blocks: int = option(4, low=1)
     """Dense EdgeConv blocks; per-point channels 84 -> 144 -> 204 -> 264 with the defaults."""
-    prep_channels: int = 24
+    prep_channels: int = option(24, low=1)
     """Width of the first 1x1 conv and of the 1x1 "prep" conv before blocks 2..n (2*growth)."""
-    mlp1: tuple[int, ...] = (1024, 1024)
+    mlp1: tuple[int, ...] = option((1024, 1024), low=1)
     """MLP1: per-point 1x1 conv widths after self-attention, then max-pool to G1."""
-    mlp2: tuple[int, ...] = (1024, 512, 256)
+    mlp2: tuple[int, ...] = option((1024, 512, 256), low=1)
     """MLP2: fully connected hidden widths; a last layer of width M is appended."""
     batchnorm: bool = True
     """BatchNorm before each hidden ReLU, as in the public PyTorch port of PC-NBV."""
-    precision: str = "fp32"
+    precision: str = option("fp32", choices=PRECISIONS)
     """Arithmetic of training and prediction alike: ``fp32`` (the paper's), ``bf16``
     (autocast: matrix products in bfloat16, weights, BatchNorm statistics and the loss in
     fp32; on the CPU the dense EdgeConv blocks run in fp32 fused kernels, being
     memory-bound, :mod:`sslnbv.learning.edgeconv_kernels`) or ``auto`` (bf16 where the
     CPU has AMX or AVX512-BF16, or on a CUDA GPU with bf16 support; else fp32)."""
 
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if not self.mlp1:
+            raise ValueError("NetworkConfig.mlp1 must hold at least one width, got ()")
+        if self.knn >= self.n_points:
+            raise ValueError(f"NetworkConfig.knn must be less than n_points "
+                             f"({self.n_points}): each point's neighbours exclude itself, "
+                             f"got {self.knn}")
+
 
 @dataclass(frozen=True)
-class SSLConfig:
+class SSLConfig(Spec):
     """Online self-supervised training of SSL-NBV, paper sections 2.1.1, 2.1.4 and 2.2.3.
 
     Defaults are experiment S1. Not in the paper, taken from the authors' later code:
@@ -84,57 +98,62 @@ class SSLConfig:
     states, with its label against P^a as it was then (:meth:`ReconstructionCycle.
     earlier_labels`). The robot's own data only, no extra motion: A_ssl is unchanged,
     but a sample gathers the labels of every view taken after it."""
-    iterations: int = 50_000
+    iterations: int = option(50_000, low=1)
     """T: training iterations (robot motions), section 2.2.3 / 4.3.3."""
     augment_symmetry: bool = False
     """Ours, not the paper's: turn each replayed sample with the world about the axis of a
     full-cylinder candidate set (:mod:`sslnbv.learning.augment`); labels stay exact."""
-    views_per_cycle: int = 10
+    views_per_cycle: int = option(10, low=1)
     """n: views per reconstruction cycle, start view included (section 2.2)."""
-    buffer_size: int = 1000
+    buffer_size: int = option(1000, low=1)
     """l: capacity of the circular replay buffer D (section 2.2.3)."""
-    batch_size: int = 32
+    batch_size: int = option(32, low=1)
     """N: batch size; training starts once len(D) > N (step 7)."""
-    updates_per_iteration: int = 1
+    updates_per_iteration: int = option(1, low=1)
     """Ours, not the paper's (its step 7 makes one): Adam updates per robot motion, each
     on its own random batch (Stable-Baselines3's ``gradient_steps``). More updates spend
     compute, not annotations: A_ssl stays one per motion."""
-    eps_ini: float = 1.0
+    eps_ini: float = option(1.0, low=0, high=1)
     """epsilon_ini of Eq. 1."""
-    eps_min: float = 0.2
+    eps_min: float = option(0.2, low=0, high=1)
     """epsilon_min of Eq. 1."""
-    rho: float = 0.95
+    rho: float = option(0.95, low=0, high=1)
     """Decay rate rho of Eq. 1."""
-    epsilon_decay_unit: str = "iteration"
+    epsilon_decay_unit: str = option("iteration", choices=("iteration", "cycle"))
     """What t of Eq. 1 counts: "iteration" (paper, step 2) or "cycle" (option)."""
-    lr: float = 1e-3
+    lr: float = option(1e-3, low=0)
     """Adam learning rate (authors' later code; the paper does not state it)."""
-    weight_decay: float = 1e-6
+    weight_decay: float = option(1e-6, low=0)
     """Adam weight decay (authors' later code)."""
-    lr_step_updates: int = 0
+    lr_step_updates: int = option(0, low=0)
     """StepLR period in optimiser updates; 0 = constant lr. Authors' later code: 200."""
-    lr_gamma: float = 0.95
+    lr_gamma: float = option(0.95, low=0)
     """StepLR factor (authors' later code), used only when lr_step_updates > 0."""
-    eval_every: int = 1000
+    eval_every: int = option(1000, low=0)
     """K: score the planner on the validation cycles every K iterations; 0 = never."""
-    eval_cycles: int = 10
+    eval_cycles: int = option(10, low=1)
     """Validation cycles (fixed seed, training-distribution plants) per evaluation."""
-    checkpoint_every: int = 1000
+    checkpoint_every: int = option(1000, low=1)
     """Iterations between checkpoints (one is always written at the end)."""
-    snapshot_at: tuple[int, ...] = ()
+    snapshot_at: tuple[int, ...] = option((), low=1)
     """Iterations after which a copy of the checkpoint is kept as
     ``checkpoint-<iteration>.pt``: the networks of the annotation-efficiency curves
     (Figs. 8 and 11), taken at fixed ratios A_ssl / A_off. Those beyond T are never
     reached."""
 
     def __post_init__(self) -> None:
-        if self.updates_per_iteration < 1:
-            raise ValueError(f"updates_per_iteration must be at least 1 (the paper's step 7 "
-                             f"makes one), got {self.updates_per_iteration}")
+        check_fields(self)
+        if self.eps_min > self.eps_ini:
+            raise ValueError(f"SSLConfig.eps_min must be at most eps_ini ({self.eps_ini}), "
+                             f"got {self.eps_min}")
+        if self.batch_size >= self.buffer_size:  # step 7 trains once len(D) > N
+            raise ValueError(f"SSLConfig.batch_size must be less than buffer_size "
+                             f"({self.buffer_size}): training starts once the buffer holds "
+                             f"more than a batch, got {self.batch_size}")
 
 
 @dataclass(frozen=True)
-class OfflineConfig:
+class OfflineConfig(Spec):
     """Offline strongly supervised PC-NBV training, paper sections 2.1.4 and 2.2.4.
 
     Every sample carries the true label of all M candidates (A_off = F x M, section
@@ -150,27 +169,27 @@ class OfflineConfig:
     """PC-NBV's strong label: ``coverage``, the share of the ground-truth surface P^o a
     view adds (Zeng et al.; it needs complete plant models), or a self-supervised label
     of :data:`sslnbv.geometry.metrics.LABELS` (``share`` is Eq. 2)."""
-    n_samples: int = 8000
+    n_samples: int = option(8000, low=1)
     """F: training samples, each labelled for all M views (S1: 8000, RW: 1920)."""
-    views_per_cycle: int = 10
+    views_per_cycle: int = option(10, low=1)
     """n: views per collection cycle, start view included; n - 1 samples per cycle."""
-    epochs: int = 200
+    epochs: int = option(200, low=1)
     """Passes over the F samples."""
-    batch_size: int = 32
+    batch_size: int = option(32, low=1)
     """N: batch size (same as SSL-NBV)."""
-    lr: float = 1e-3
+    lr: float = option(1e-3, low=0)
     """Adam learning rate (PyTorch port of PC-NBV)."""
-    weight_decay: float = 1e-6
+    weight_decay: float = option(1e-6, low=0)
     """Adam weight decay (PyTorch port of PC-NBV)."""
-    lr_step_epochs: int = 0
+    lr_step_epochs: int = option(0, low=0)
     """StepLR period in epochs; 0 = constant lr. PyTorch port of PC-NBV: 20."""
-    lr_gamma: float = 0.7
+    lr_gamma: float = option(0.7, low=0)
     """StepLR factor (PyTorch port of PC-NBV), used only when lr_step_epochs > 0."""
-    eval_every: int = 10
+    eval_every: int = option(10, low=0)
     """Score the planner on the validation cycles every this many epochs; 0 = never."""
-    eval_cycles: int = 10
+    eval_cycles: int = option(10, low=1)
     """Validation cycles (fixed seed, training-distribution plants) per evaluation."""
-    checkpoint_every: int = 500
+    checkpoint_every: int = option(500, low=1)
     """During collection, checkpoint at the first cycle end after every this many samples
     (then after every epoch)."""
 

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import re
 import time
+import uuid
 from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
+from typing import TypeVar
 
 from sslnbv.env.factory import CycleFactory
-from sslnbv.files import held_directory
+from sslnbv.files import RunDirectory
 from sslnbv.learning.actors import ActorConfig, train_actors
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME, load_checkpoint, resolve_checkpoint
 from sslnbv.learning.config import (
@@ -31,10 +34,13 @@ from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Scenario
 
 log = logging.getLogger(__name__)
+C = TypeVar("C", SSLConfig, OfflineConfig)
 
 METHODS = ("sslnbv", "pcnbv")
 RUN_FILES = (CHECKPOINT_NAME, "metrics.csv")
 """What a run directory holds."""
+RUN_OUTPUTS = (*RUN_FILES, "checkpoint-*.pt")
+"""Every file a run writes, its snapshots included: what ``overwrite`` replaces."""
 
 
 def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 1,
@@ -83,8 +89,9 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     if method == "sslnbv":
         if iterations is not None:
             overrides["iterations"] = iterations
-        ssl = apply_overrides(ssl_config(preset, key, **overrides),
-                              parse_settings(SSLConfig, settings))
+        asked_settings = parse_settings(SSLConfig, settings)
+        ssl = _init_network(apply_overrides(ssl_config(preset, key, **overrides),
+                                            asked_settings), init, asked_settings)
         total, trainer = ssl.iterations, (partial(train_sslnbv, ssl) if actors is None
                                           else partial(train_actors, ssl, actors))
         target, trained_label = total, ssl.label
@@ -94,8 +101,9 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
             raise ValueError("--actors is a mode of online training: use --method sslnbv")
         if samples is not None:
             overrides["n_samples"] = samples
-        off = apply_overrides(offline_config(preset, key, **overrides),
-                              parse_settings(OfflineConfig, settings))
+        asked_settings = parse_settings(OfflineConfig, settings)
+        off = _init_network(apply_overrides(offline_config(preset, key, **overrides),
+                                            asked_settings), init, asked_settings)
         if iterations is not None:  # optimisation steps -> whole epochs over F samples
             off = apply_overrides(off, {"epochs": max(1, math.ceil(
                 iterations * off.batch_size / off.n_samples))})
@@ -111,11 +119,18 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
     asked = (method, trained_label, sorted(plant_label(p) for p in train_plants))
     if resume and (finished := _weights_only_run(Path(out_dir), asked, target)):
         return _summary(method, scenario, run_fold, preset, train_plants, finished, t0)
+    # everything that can refuse the run, before the directory is touched
+    prepare_run_dir(Path(out_dir), resume, overwrite, scenario.n_candidates)
+    job = train_job(method, scenario, run_fold, train_plants, trained_label)
+    if resume:  # the same run, or its provenance would be rewritten
+        check_resumed_job(Path(out_dir) / CHECKPOINT_NAME, job)
     factory = CycleFactory(scenario, train_plants, dataset=dataset, units=units,
                            label=cycle_label, sensor=sensor)
-    with held_directory(out_dir):
-        prepare_run_dir(Path(out_dir), resume, overwrite, scenario.n_candidates)
-        factory.check_plants()
+    factory.check_plants()
+    with RunDirectory(out_dir, "train", job, RUN_OUTPUTS, overwrite=overwrite and not resume,
+                      resume=resume, adopt=partial(_recorded_job, job)):
+        record = provenance(scenario, run_fold, train_plants, init,
+                            resumed=Path(out_dir) / CHECKPOINT_NAME if resume else None)
         where = f"fold {fold}" if run_fold else f"{len(train_plants)} chosen plants"
         with progress_bar(f"training {method} on {scenario.name} {where}", total) as bar:
             def progress(row: dict) -> None:  # one unit: an iteration, or an epoch
@@ -123,9 +138,27 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
                     bar()
 
             path = trainer(factory, out_dir, seed, init_checkpoint=init, resume=resume,
-                           progress=progress,
-                           provenance=provenance(scenario, run_fold, train_plants, init))
+                           progress=progress, provenance=record)
     return _summary(method, scenario, run_fold, preset, train_plants, path, t0)
+
+
+def _init_network(cfg: C, init: Path | None, asked: dict) -> C:
+    """``cfg`` with the network of the ``init`` checkpoint, the one that trains: a
+    fine-tuned network keeps its shape, so the checkpoint records it, not the preset's.
+    A shape setting in ``asked`` (``network.knn=8``) that differs from it cannot apply and
+    is refused; the precision (arithmetic, not shape) stays the config's."""
+    if init is None:
+        return cfg
+    trained = load_checkpoint(init)["network_config"]
+    shape = {k: tuple(v) if isinstance(v, list) else v for k, v in trained.items()
+             if k != "precision"}
+    for name, value in asked.get("network", {}).items():
+        if name in shape and shape[name] != value:
+            raise ValueError(f"network.{name}={value} cannot apply when fine-tuning {init}: "
+                             f"its network has {name}={shape[name]} and keeps its shape; "
+                             f"drop the setting, or train a new network without init")
+    fields = {f.name for f in dataclasses.fields(cfg.network)}  # type: ignore[attr-defined]
+    return apply_overrides(cfg, {"network": {k: v for k, v in shape.items() if k in fields}})
 
 
 def offline_annotations(scenario: Scenario, preset: str = "paper",
@@ -179,17 +212,71 @@ def _weights_only_run(out_dir: Path, asked: tuple, target: int) -> Path | None:
     return path
 
 
-def provenance(scenario: Scenario, fold: int | None, plants: tuple[str, ...],
-               init: Path | None) -> dict:
+def provenance(scenario: Scenario, fold: int | None, plants: Sequence[str],
+               init: Path | None, resumed: Path | None = None) -> dict:
     """What a checkpoint was trained on: this run's scenario, fold (None: plants chosen
-    with ``--plants``, no fold's) and plants, every plant its network has seen (the
-    ``init`` checkpoint's too) and the code's git commit."""
+    with ``--plants``, no fold's) and plants, every plant its network has ever seen (the
+    union of this run's, the ``init`` checkpoint's and, resuming, the ``resumed``
+    checkpoint's), the run's identity ``run`` (kept through resumes: what
+    :func:`~sslnbv.learning.averaging.average_checkpoints` checks) and the code's git
+    commit."""
     seen = {plant_label(p) for p in plants}
-    if init is not None:
-        seen |= set(load_checkpoint(init).get("provenance", {}).get("plants_seen", []))
+    before: dict = {}
+    for path in (init, resumed):
+        if path is not None:
+            earlier = load_checkpoint(path).get("provenance", {})
+            seen |= set(earlier.get("plants_seen") or earlier.get("plants") or [])
+            if path == resumed:
+                before = earlier
     return {"scenario": scenario.name, "fold": fold,
             "plants": [plant_label(p) for p in plants], "plants_seen": sorted(seen),
-            "init": str(init) if init else None, "commit": git_commit()}
+            "init": before.get("init", str(init) if init else None),
+            "run": before.get("run") or uuid.uuid4().hex, "commit": git_commit()}
+
+
+def train_job(method: str, scenario: Scenario, fold: int | None, plants: Sequence[str],
+              label: str) -> dict:
+    """The identity of a training run (its :class:`~sslnbv.files.RunDirectory` job): a
+    resumed run must be the same, a run of another one is replaced only with
+    ``overwrite``."""
+    return {"method": method, "scenario": scenario.name, "fold": fold,
+            "plants": sorted(plant_label(p) for p in plants), "label": label}
+
+
+def _recorded_job(asked: dict, out_dir: Path) -> dict | None:
+    """The job of a run directory written before job files, read from its checkpoint's
+    provenance (``asked`` where the checkpoint records none: it cannot be checked)."""
+    path = out_dir / CHECKPOINT_NAME
+    if not path.is_file():
+        return None
+    ckpt = load_checkpoint(path)
+    prov = ckpt.get("provenance") or {}
+    if not prov.get("plants"):
+        return asked
+    return {"method": ckpt["method"], "scenario": prov.get("scenario"),
+            "fold": prov.get("fold"), "plants": sorted(prov["plants"]),
+            "label": ckpt["train_config"].get("label")}
+
+
+def check_resumed_job(path: Path, job: dict) -> None:
+    """Refuse to resume the checkpoint at ``path`` as another run than the one it holds:
+    a changed method, scenario, fold, plants or label would rewrite what the network is
+    recorded to have seen, or switch its task mid-run."""
+    trained = _recorded_job(job, path.parent) or job
+    changed = [k for k in ("method", "scenario", "fold", "plants", "label")
+               if trained.get(k) != job.get(k)]
+    if changed:
+        what = "; ".join(f"{k} {_text(trained.get(k))} there, {_text(job.get(k))} asked"
+                         for k in changed)
+        raise ValueError(f"{path} cannot be resumed as another run ({what}): resume it with "
+                         f"its own {', '.join(changed)}, or start a new run in another "
+                         f"folder (init from it to fine-tune)")
+
+
+def _text(value: object) -> str:
+    if isinstance(value, list):
+        return ",".join(map(str, value)) or "none"
+    return repr(value)
 
 
 def git_commit() -> str | None:
@@ -217,8 +304,9 @@ def stamped_commit(path: Path) -> str | None:
 
 
 def prepare_run_dir(out_dir: Path, resume: bool, overwrite: bool, n_candidates: int) -> None:
-    """Check what ``out_dir`` holds before a run: a run to resume must have been trained on
-    ``n_candidates`` views; a run not resumed is replaced only with ``overwrite``."""
+    """Check what ``out_dir`` holds before a run, changing nothing: a run to resume must
+    have been trained on ``n_candidates`` views; a run not resumed is replaced only with
+    ``overwrite``."""
     held = [out_dir / name for name in RUN_FILES if (out_dir / name).exists()]
     if resume:
         ckpt = load_checkpoint(out_dir / CHECKPOINT_NAME)
@@ -235,6 +323,5 @@ def prepare_run_dir(out_dir: Path, resume: bool, overwrite: bool, n_candidates: 
         raise FileExistsError(f"--out {out_dir} already holds a run "
                               f"({', '.join(p.name for p in held)}): pass --resume to continue "
                               f"it, --overwrite to replace it, or choose another --out")
-    else:
-        for path in held:
-            path.unlink()
+    # an overwritten run is set aside by the RunDirectory once the new one starts, and
+    # removed only when it has finished

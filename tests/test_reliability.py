@@ -1,0 +1,192 @@
+"""Issue 37: one run-directory protocol, values checked where they are declared, provenance
+that cannot be rewritten. Each test names the issue's item it covers."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+import trimesh
+
+from sslnbv.learning.checkpoint import load_checkpoint
+from sslnbv.world.mesh import toy_plant
+from test_robustness import TRAIN, assert_one_line_error, invoke
+
+EVAL = ("evaluate", "--plants", "toy", "--workers", "1")
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A finished tiny SSL-NBV run on the toy plant (S1's 33 views)."""
+    run = tmp_path_factory.mktemp("runs") / "run"
+    code, out = invoke(*TRAIN, "--out", run)
+    assert code == 0, out
+    return run
+
+
+@pytest.fixture
+def run_copy(tiny_run, tmp_path):
+    return shutil.copytree(tiny_run, tmp_path / "run")
+
+
+@pytest.fixture(scope="module")
+def metre_obj(tmp_path_factory):
+    p = toy_plant(n_leaves=8, height_m=0.16, seed=3)
+    path = tmp_path_factory.mktemp("mesh") / "metre.obj"
+    trimesh.Trimesh(p.vertices, p.triangles, process=False).export(path)
+    return path
+
+
+def _aside(run):
+    return list(run.glob(".replaced-*"))
+
+
+# -- 1. --overwrite replaces the old run only once the new one can start ------------------
+def test_1_an_overwrite_that_cannot_start_keeps_the_old_run(run_copy, metre_obj):
+    before = (run_copy / "checkpoint.pt").read_bytes()
+    code, out = invoke(*TRAIN[:-4], "--iterations", "2", "--overwrite", "--plants", metre_obj,
+                       "--units", "mm", "--out", run_copy)
+    assert_one_line_error(code, out, "yields no points")
+    assert (run_copy / "checkpoint.pt").read_bytes() == before
+    assert (run_copy / "metrics.csv").is_file() and not _aside(run_copy)
+
+
+def test_1_an_overwrite_that_fails_on_the_way_puts_the_old_run_back(run_copy, monkeypatch):
+    import sslnbv.learning.train as train
+
+    def broken(cfg, factory, out_dir, *args, **kwargs):
+        (out_dir / "metrics.csv").write_text("iteration\n")
+        raise OSError(28, "No space left on device", str(out_dir / "checkpoint.pt"))
+
+    monkeypatch.setattr(train, "train_sslnbv", broken)
+    before = (run_copy / "checkpoint.pt").read_bytes()
+    metrics = (run_copy / "metrics.csv").read_text()
+    code, out = invoke(*TRAIN, "--overwrite", "--seed", "3", "--out", run_copy)
+    assert code == 2, out
+    assert (run_copy / "checkpoint.pt").read_bytes() == before
+    assert (run_copy / "metrics.csv").read_text() == metrics and not _aside(run_copy)
+
+
+# -- 7. --overwrite replaces every file of the old run, its snapshots too -----------------
+def test_7_overwrite_removes_the_old_runs_snapshots(run_copy):
+    shutil.copy(run_copy / "checkpoint.pt", run_copy / "checkpoint-1.pt")
+    (run_copy / "notes.txt").write_text("mine")  # not a run's file: left alone
+    code, out = invoke(*TRAIN, "--overwrite", "--seed", "7", "--out", run_copy)
+    assert code == 0, out
+    assert not (run_copy / "checkpoint-1.pt").exists() and not _aside(run_copy)
+    assert (run_copy / "notes.txt").read_text() == "mine"
+    assert load_checkpoint(run_copy / "checkpoint.pt")["extra"]["rng_seed"] == 7
+
+
+# -- 2. evaluate refuses another job's results, replaces them only with overwrite -------------
+def test_2_evaluate_refuses_to_mix_another_jobs_results(tmp_path, small_s1):
+    out = tmp_path / "E"
+    code, text = invoke(*EVAL, "--planner", "random", "--reps", "2", "--out", out)
+    assert code == 0, text
+    records = (out / "records.jsonl").read_text()
+    code, text = invoke(*EVAL, "--planner", "predefined", "--reps", "1", "--out", out)
+    assert_one_line_error(code, text, str(out), "another evaluate job", "planner",
+                          "overwrite")
+    assert (out / "records.jsonl").read_text() == records
+    code, text = invoke(*EVAL, "--planner", "random", "--reps", "3", "--out", out)  # resumes
+    assert code == 0, text
+    from sslnbv.evaluation.crossval import evaluate_planner
+    from sslnbv.world.scenarios import get_scenario
+
+    summary = evaluate_planner(get_scenario("s1"), "predefined", out, plants=("toy",), reps=1,
+                               workers=1, overwrite=True)
+    assert summary["planner"] == "predefined" and not _aside(out)
+    assert len((out / "records.jsonl").read_text().splitlines()) == 2  # the job + 1 cycle
+
+
+# -- 3. evaluate holds its directory: two jobs cannot mix -----------------------------------
+def test_3_a_second_evaluate_into_a_held_directory_is_refused(tmp_path):
+    out = tmp_path / "M"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys\nfrom sslnbv.files import held_directory\n"
+         f"with held_directory({str(out)!r}):\n    print('held', flush=True)\n"
+         "    sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        code, text = invoke(*EVAL, "--planner", "random", "--reps", "1", "--out", out)
+    finally:
+        holder.communicate("")
+    assert_one_line_error(code, text, f"pid {holder.pid}", "in use")
+    assert not (out / "records.jsonl").exists()
+
+
+# -- 5. provenance cannot be rewritten ------------------------------------------------------
+@pytest.mark.parametrize("change, needles", [
+    (("--label", "count"), ("label 'share' there, 'count' asked",)),
+    (("--plants", "toy,T1"), ("plants toy there, T1,toy asked",)),
+    (("--fold", "2", "--plants", ""), ("fold None there, 2 asked",)),
+])
+def test_5_resume_refuses_another_run(run_copy, change, needles):
+    before = (run_copy / "checkpoint.pt").read_bytes()
+    args = [a for a in TRAIN if a not in ("--plants", "toy")] if "--plants" in change \
+        else list(TRAIN)
+    code, out = invoke(*args, *change, "--resume", "--out", run_copy)
+    assert_one_line_error(code, out, "cannot be resumed as another run", *needles)
+    assert (run_copy / "checkpoint.pt").read_bytes() == before
+
+
+def test_5_average_refuses_snapshots_of_different_runs(tiny_run, tmp_path, toy_objs):
+    other = tmp_path / "other"
+    code, out = invoke(*TRAIN[:3], "--plants", toy_objs[0], *TRAIN[5:], "--out", other)
+    assert code == 0, out
+    code, out = invoke("average", tiny_run / "checkpoint.pt", other / "checkpoint.pt",
+                       "--out", tmp_path / "swa.pt")
+    assert_one_line_error(code, out, "snapshots of different runs")
+    assert not (tmp_path / "swa.pt").exists()
+
+
+def test_5_a_resumed_run_keeps_its_identity_and_everything_it_saw(run_copy):
+    before = load_checkpoint(run_copy / "checkpoint.pt")["provenance"]
+    code, out = invoke(*TRAIN[:-1], "3", "--resume", "--out", run_copy)
+    assert code == 0, out
+    after = load_checkpoint(run_copy / "checkpoint.pt")["provenance"]
+    assert after["run"] == before["run"] and after["plants_seen"] == before["plants_seen"]
+    assert json.loads((run_copy / "job.json").read_text())["job"]["plants"] == ["toy"]
+
+
+# -- 8. config values are checked where they are declared --------------------------------------
+@pytest.mark.parametrize("setting, needle", [
+    ("iterations=-3", "SSLConfig.iterations must be at least 1, got -3"),
+    ("eps_min=2", "SSLConfig.eps_min must be in [0, 1], got 2.0"),
+    ("rho=1.5", "SSLConfig.rho must be in [0, 1], got 1.5"),
+    ("epsilon_decay_unit=fortnight", "SSLConfig.epsilon_decay_unit must be one of"),
+    ("checkpoint_every=0", "SSLConfig.checkpoint_every must be at least 1, got 0"),
+    ("network.knn=0", "NetworkConfig.knn must be at least 1, got 0"),
+    ("network.n_points=0", "NetworkConfig.n_points must be at least 1, got 0"),
+    ("network.mlp1=", "NetworkConfig.mlp1 must hold at least one width"),
+    ("batch_size=0", "SSLConfig.batch_size must be at least 1, got 0"),
+])
+def test_8_a_bad_setting_is_refused_naming_the_field_and_value(setting, needle, tmp_path):
+    code, out = invoke(*TRAIN, "--set", setting, "--out", tmp_path / "r")
+    assert_one_line_error(code, out, needle)
+    assert not (tmp_path / "r").exists()
+
+
+def test_8_cross_field_checks_and_python_construction():
+    from sslnbv.learning.config import OfflineConfig, SSLConfig, offline_config, ssl_config
+
+    with pytest.raises(ValueError, match=r"eps_min must be at most eps_ini \(0.2\), got 0.5"):
+        ssl_config("tiny", "S2", eps_min=0.5)
+    with pytest.raises(ValueError, match="OfflineConfig.epochs must be at least 1, got 0"):
+        offline_config("tiny", epochs=0)
+    with pytest.raises(ValueError, match=r"SSLConfig.rho must be in \[0, 1\], got 1.5"):
+        SSLConfig(rho=1.5)
+    with pytest.raises(ValueError, match="batch_size must be less than buffer_size"):
+        ssl_config("tiny", batch_size=16)
+    OfflineConfig()  # the paper's defaults pass
+
+
+def test_8_a_shape_setting_that_fine_tuning_cannot_apply_is_refused(tiny_run, tmp_path):
+    code, out = invoke(*TRAIN, "--init", tiny_run / "checkpoint.pt", "--set", "network.knn=8",
+                       "--out", tmp_path / "r")
+    assert_one_line_error(code, out, "network.knn=8 cannot apply", "knn=4")
+    assert not (tmp_path / "r").exists()
