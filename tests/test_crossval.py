@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from dataclasses import replace
 
+import pytest
+
 from sslnbv.evaluation import harness
 from sslnbv.evaluation.backends import LocalBackend
 from sslnbv.evaluation.crossval import EvalConfig, run_evaluation
@@ -48,13 +50,17 @@ def test_a_rerun_runs_only_the_cycles_not_kept(tmp_path, small_s1):
     run_evaluation(small_s1, "random", tmp_path, config, progress=lambda: ran.append(1))
     assert len(ran) == 2  # the torn record and the missing one
     assert _cycles(tmp_path / "runs.csv") == _cycles_text(first)
-    other = EvalConfig(plants=("toy",), reps=4, seed=4, workers=1)  # another job: afresh
-    run_evaluation(small_s1, "random", tmp_path, other, progress=lambda: ran.append(1))
+    other = EvalConfig(plants=("toy",), reps=4, seed=4, workers=1)  # another job: afresh,
+    with pytest.raises(FileExistsError, match="another evaluate job"):  # with overwrite
+        run_evaluation(small_s1, "random", tmp_path, other)
+    run_evaluation(small_s1, "random", tmp_path, replace(other, overwrite=True),
+                   progress=lambda: ran.append(1))
     assert len(ran) == 6
     for protocol in ({"move_cost_per_m": 0.5}, {"stop_gain_ratio": 0.5},
                      {"distance_budget_m": 1.0}, {"organ_weights": {"fruit": 5.0}}):
         changed = replace(other, **protocol)  # another protocol: afresh
-        run_evaluation(small_s1, "random", tmp_path, changed, progress=lambda: ran.append(1))
+        run_evaluation(small_s1, "random", tmp_path, replace(changed, overwrite=True),
+                       progress=lambda: ran.append(1))
         assert len(ran) == 10, protocol
         run_evaluation(small_s1, "random", tmp_path, changed, progress=lambda: ran.append(1))
         assert len(ran) == 10, protocol  # the same protocol again: nothing to run
@@ -76,7 +82,7 @@ def test_a_rerun_with_more_folds_runs_only_the_new_fold(tmp_path, small_s1, toy_
         ran.clear()
     run_evaluation(two, "random", tmp_path / "fresh", config)
     assert _cycles(tmp_path / "grown" / "runs.csv") == _cycles(tmp_path / "fresh" / "runs.csv")
-    run_evaluation(two, "random", tmp_path / "grown", replace(config, seed=4),
+    run_evaluation(two, "random", tmp_path / "grown", replace(config, seed=4, overwrite=True),
                    progress=lambda: ran.append(1))
     assert len(ran) == 4  # another job: every fold afresh
 

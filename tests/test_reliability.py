@@ -190,3 +190,61 @@ def test_8_a_shape_setting_that_fine_tuning_cannot_apply_is_refused(tiny_run, tm
                        "--out", tmp_path / "r")
     assert_one_line_error(code, out, "network.knn=8 cannot apply", "knn=4")
     assert not (tmp_path / "r").exists()
+
+
+# -- 10. a damaged journal is named, with what is done about it; it blocks nothing ----------
+def _damage_second_line(journal):
+    lines = journal.read_text().splitlines()
+    record = json.loads(lines[1])
+    record["recon_ratio"] = "bad"
+    lines[1] = json.dumps(record)
+    journal.write_text("\n".join(lines) + "\n")
+
+
+def test_10_a_damaged_journal_is_named_and_its_cycles_run_again(tmp_path, caplog):
+    out = tmp_path / "E"
+    args = (*EVAL, "--planner", "random", "--reps", "2", "--out", out)
+    code, text = invoke(*args)
+    assert code == 0, text
+    journal = out / "records.jsonl"
+    _damage_second_line(journal)
+    code, text = invoke(*args)
+    assert code == 0, text
+    assert str(journal) in caplog.text and "line 2 (recon_ratio is 'bad'" in caplog.text
+    assert "run again" in caplog.text
+    lines = journal.read_text().splitlines()
+    assert len(lines) == 3 and "bad" not in journal.read_text()
+    caplog.clear()
+    journal.write_bytes(bytes(range(256)) * 8)  # not even text
+    code, text = invoke(*args)
+    assert code == 0, text
+    assert str(journal) in caplog.text and "damaged" in caplog.text
+    assert len(journal.read_text().splitlines()) == 3
+
+
+# -- 11. a --sensor plug-in's failure is reported as the plug-in's -----------------------
+DRIVERS = {
+    "factory": "def make(scenario):\n    raise RuntimeError('arm not homed')\n",
+    "syntax": "def make(scenario)\n    return None\n",
+    "capture": ("class Arm:\n    def move_to(self, pose):\n        pass\n"
+                "    def capture(self):\n        raise RuntimeError('camera unplugged')\n"
+                "def make(scenario):\n    return Arm()\n"),
+    "bug": ("class Arm:\n    def move_to(self, pose):\n        pass\n"
+            "    def capture(self):\n        return {}['frame']\n"
+            "def make(scenario):\n    return Arm()\n"),
+}
+
+
+@pytest.mark.parametrize("kind, needles", [
+    ("factory", ("make(scenario)", "RuntimeError: arm not homed")),
+    ("syntax", ("loading", "SyntaxError")),
+    ("capture", ("every capture failed", "RuntimeError: camera unplugged")),
+    ("bug", ("capture()", "KeyError: 'frame'")),
+])
+def test_11_a_sensor_plugins_failure_is_its_own(kind, needles, tmp_path):
+    driver = tmp_path / f"arm_{kind}.py"
+    driver.write_text(DRIVERS[kind])
+    spec = f"{driver}:make"
+    code, out = invoke("scan", "--plant", "mine", "--views", "0", "--sensor", spec)
+    assert_one_line_error(code, out, "sensor plug-in", "arm_", *needles)
+    assert "--units" not in out and "unknown plant" not in out

@@ -221,7 +221,7 @@ def test_stale_temporaries_of_a_killed_writer_are_removed_on_the_next_start(run_
     code, out = invoke(*TRAIN, "--out", run_copy, "--resume", "--iterations", "3")
     assert code == 0, out
     assert not stale.exists()
-    assert sorted(p.name for p in run_copy.iterdir()) == [".lock", "checkpoint.pt",
+    assert sorted(p.name for p in run_copy.iterdir()) == [".lock", "checkpoint.pt", "job.json",
                                                            "metrics.csv"]
 
 

@@ -100,7 +100,21 @@ class CycleFactory:
         for plant in self.plants:
             source = self._probe(plant, placement)
             if not any(len(source.capture(v)) for v in range(len(source.candidates))):
+                if isinstance(source, SensorSource):
+                    raise ValueError(self._no_sensor_points(source))
                 raise ValueError(self._no_points(plant, len(source.candidates)))
+
+    @staticmethod
+    def _no_sensor_points(source: SensorSource) -> str:
+        """The driver's own words where its captures all failed: no units or plant file
+        is involved."""
+        n = len(source.candidates)
+        if source.failures:
+            return (f"sensor plug-in {source.name} gave no points in any of the {n} views: "
+                    f"every capture failed ({len(source.failures)} of them), the last with "
+                    f"{source.failures[-1]} (the driver's error, not sslnbv's)")
+        return (f"sensor plug-in {source.name} gave no points in any of the {n} views: its "
+                f"capture() returned only empty frames; check the driver and its camera")
 
     def _probe(self, plant: str, placement: Placement | None) -> ViewSource:
         if self.dataset is not None:

@@ -41,6 +41,18 @@ CAPTURE_ERRORS = (OSError, RuntimeError, TimeoutError)
 """Driver errors that count as a dropped frame (an empty view) rather than ending a run."""
 
 
+class DriverError(ValueError):
+    """A ``--sensor`` plug-in failed: its own error, reported as the plug-in's (a user
+    error: the fix is in the driver, not in sslnbv)."""
+
+
+def driver_error(who: str, during: str, err: BaseException) -> DriverError:
+    """The one-line error of plug-in ``who`` failing ``during`` with ``err``."""
+    first = next((line for line in str(err).splitlines() if line.strip()), "")
+    return DriverError(f"sensor plug-in {who} failed in {during}: {type(err).__name__}"
+                       + (f": {first}" if first else "") + " (the driver's error, not sslnbv's)")
+
+
 @runtime_checkable
 class Sensor(Protocol):
     """A camera that can be moved to a pose and asked for a capture."""
@@ -95,9 +107,25 @@ class SensorSource:
         self.grid_shape = scenario.grid_for(self.candidates)
         self.processing = scenario.processing
         self._cache: dict[int, np.ndarray] = {}
+        self.failures: list[str] = []
+        """The capture errors of this cycle (each a dropped frame)."""
         begin = getattr(driver, "begin_cycle", None)
         if begin is not None and plant is not None:
-            begin(plant, placement)
+            self._call("begin_cycle()", begin, plant, placement)
+
+    @property
+    def name(self) -> str:
+        return getattr(self.driver, "plugin", None) or type(self.driver).__name__
+
+    def _call(self, during: str, fn: Any, *args: Any) -> Any:
+        """``fn(*args)`` of the driver; an error other than a dropped frame's is the
+        driver's (:class:`DriverError`)."""
+        try:
+            return fn(*args)
+        except CAPTURE_ERRORS:
+            raise
+        except Exception as err:  # noqa: BLE001 - whatever the plug-in raises is its own
+            raise driver_error(self.name, during, err) from err
 
     def capture(self, view: int) -> np.ndarray:
         if view not in self._cache:
@@ -106,11 +134,18 @@ class SensorSource:
 
     def _capture_now(self, pose: Pose) -> np.ndarray:
         try:
-            self.driver.move_to(pose)
-            points, origin = world_points(self.driver.capture(), pose)
+            self._call("move_to()", self.driver.move_to, pose)
+            raw = self._call("capture()", self.driver.capture)
         except CAPTURE_ERRORS as err:
             log.warning("capture at %s failed (%s): an empty view", pose.to_list(), err)
+            self.failures.append(f"{type(err).__name__}: {err}")
             return np.zeros((0, 3))
+        try:
+            points, origin = world_points(raw, pose)
+        except (TypeError, ValueError) as err:
+            raise driver_error(self.name, "capture()", ValueError(
+                f"it returned {type(raw).__name__}, not (n, 3) points, a DepthFrame or a "
+                f"CloudFrame ({err})")) from err
         return as_stored(self.processing.apply(points, origin))
 
     def ground_truth(self) -> np.ndarray | None:
@@ -118,7 +153,7 @@ class SensorSource:
         says so (RW), else None (R is not measured)."""
         known = getattr(self.driver, "ground_truth", None)
         if known is not None:
-            gt = known()
+            gt = self._call("ground_truth()", known)
             return None if gt is None else as_stored(as_cloud(gt))
         if self.scenario.ground_truth_from_views:
             return merge_views([self.capture(i) for i in range(len(self.candidates))],
@@ -132,14 +167,26 @@ def load_sensor(spec: str, scenario: Scenario) -> Sensor:
     module_name, sep, attr = spec.rpartition(":")
     if not sep or not module_name or not attr:
         raise ValueError(f"--sensor {spec!r}: expected module:factory or file.py:factory")
-    module = _import_user_module(module_name)
+    try:
+        module = _import_user_module(module_name)
+    except (OSError, ValueError):
+        raise
+    except Exception as err:  # noqa: BLE001 - a syntax error, or whatever its code raises
+        raise driver_error(spec, f"loading {module_name}", err) from err
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise ValueError(f"--sensor {spec!r}: {module_name} has no function {attr!r}")
-    driver = factory(scenario)
+    try:
+        driver = factory(scenario)
+    except Exception as err:  # noqa: BLE001
+        raise driver_error(spec, f"{attr}(scenario)", err) from err
     if not isinstance(driver, Sensor):
         raise ValueError(f"--sensor {spec!r}: {attr}() returned {type(driver).__name__}, "
                          "which lacks move_to(pose) and capture()")
+    try:
+        driver.plugin = spec  # type: ignore[attr-defined] - named in its errors
+    except AttributeError:
+        pass
     return driver
 
 
