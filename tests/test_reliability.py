@@ -248,3 +248,38 @@ def test_11_a_sensor_plugins_failure_is_its_own(kind, needles, tmp_path):
     code, out = invoke("scan", "--plant", "mine", "--views", "0", "--sensor", spec)
     assert_one_line_error(code, out, "sensor plug-in", "arm_", *needles)
     assert "--units" not in out and "unknown plant" not in out
+
+
+# -- 6. a views file's declared quaternion order is honoured, an unknown one refused -------
+def test_6_a_views_files_quaternion_order_is_honoured(tmp_path):
+    from sslnbv.world.scenarios import get_scenario, write_views_file
+
+    poses = get_scenario("s1").candidates()[:6]
+    xyzw = tmp_path / "xyzw.json"
+    write_views_file(xyzw, poses)
+    data = json.loads(xyzw.read_text())
+    for view in data["views"]:
+        x, y, z, w = view["quaternion"]
+        view["quaternion"] = [w, x, y, z]
+    data["quaternion_order"] = "wxyz"
+    wxyz = tmp_path / "wxyz.json"
+    wxyz.write_text(json.dumps(data))
+    scan = ("scan", "--plant", "toy", "--views", "0,3", "--json", "--views-file")
+    (code_a, out_a), (code_b, out_b) = invoke(*scan, xyzw), invoke(*scan, wxyz)
+    assert code_a == code_b == 0, out_b
+    assert json.loads(out_a.splitlines()[-1]) == json.loads(out_b.splitlines()[-1])
+    data["quaternion_order"] = "zyxw"
+    wxyz.write_text(json.dumps(data))
+    code, out = invoke(*scan, wxyz)
+    assert_one_line_error(code, out, str(wxyz), "quaternion_order 'zyxw'", "wxyz")
+
+
+# -- 4. a mesh far larger than the workspace is refused before its surface is sampled -------
+@pytest.mark.parametrize("scale", [1.0, 1e9])
+def test_4_a_huge_mesh_is_refused_with_its_size_and_the_units_hint(scale, tmp_path):
+    cylinder = trimesh.creation.cylinder(radius=0.3 * scale, height=9.6 * scale, sections=16)
+    path = tmp_path / "big.obj"
+    cylinder.export(path)
+    code, out = invoke("scan", "--plant", path, "--views", "0", "--units", "m")
+    assert_one_line_error(code, out, "plant", "measures", "units='mm'")
+    assert ("9.6 m" if scale == 1 else "e+09") in out

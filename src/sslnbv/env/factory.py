@@ -89,8 +89,33 @@ class CycleFactory:
 
     def mesh(self, plant: str) -> PlantMesh:
         if plant not in self._meshes:
-            self._meshes[plant] = load_plant_model(plant, self.units)
+            mesh = load_plant_model(plant, self.units)
+            self._check_size(plant, mesh)  # before its ground truth is sampled
+            self._meshes[plant] = mesh
         return self._meshes[plant]
+
+    def _check_size(self, plant: str, mesh: PlantMesh) -> None:
+        """Refuse a plant larger than the scenario's workspace: its points outside it are
+        cropped from every view, and sampling its surface at the scenario's voxel size
+        (P^o) could take more memory than the machine has. Most often a file in
+        millimetres read as metres."""
+        lo, hi = self.scenario.workspace_bounds_m
+        size = np.ptp(mesh.vertices, axis=0)
+        v = mesh.vertices[mesh.triangles]
+        area = 0.5 * float(np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]),
+                                          axis=1).sum())
+        samples = area * GROUND_TRUTH_SAMPLES / self.scenario.processing.voxel_size_m ** 2
+        if size.max() <= OVERSIZE * float(np.max(hi - lo)) and samples <= MAX_SURFACE_SAMPLES:
+            return
+        units = mesh.meta.get("units", "") if mesh.meta else ""
+        why = (f"more than {OVERSIZE:g} times the workspace {_dims(hi - lo)} m of scenario "
+               f"{self.scenario.name}" if size.max() > OVERSIZE * float(np.max(hi - lo)) else
+               f"{area:.3g} m2 of surface, {samples:.2g} ground-truth samples at its voxel "
+               f"size, more than the memory budget of {MAX_SURFACE_SAMPLES:.0g}")
+        raise ValueError(f"plant {plant!r} measures {_dims(size)} m"
+                         + (f" (units {units})" if units else "") + f", {why}: if the file "
+                         "is in millimetres, load it with units='mm'; else scale the model "
+                         "to the plant's size")
 
     def check_plants(self, placement: Placement | None = None) -> None:
         """Fail before a run when a plant yields no points in any view: wrong units, a
@@ -132,6 +157,16 @@ class CycleFactory:
                 f"{size}the workspace {_dims(hi - lo)} m, from ({_dims(lo, ', ')}) to "
                 f"({_dims(hi, ', ')}); "
                 f"check --units (m or mm), the plant's placement and the camera")
+
+
+OVERSIZE = 3.0
+"""A plant may exceed its scenario's workspace (leaves reach out of it) by this factor at
+most: beyond, it is no plant of the scenario (most often a file in mm read as m)."""
+GROUND_TRUTH_SAMPLES = 6.0
+"""Surface samples per voxel area drawn for P^o (:func:`~sslnbv.world.ground_truth.
+ground_truth_cloud`)."""
+MAX_SURFACE_SAMPLES = 5e7
+"""The memory budget of a plant's P^o: surface samples (24 bytes each, and a k-d tree)."""
 
 
 def _dims(v: np.ndarray, sep: str = " x ") -> str:

@@ -25,6 +25,9 @@ MESH_SUFFIXES: tuple[str, ...] = (".obj", ".ply", ".stl", ".glb", ".gltf", ".dae
 UNIT_SCALE_M: dict[str, float] = {"m": 1.0, "mm": 1e-3}
 """Length of one file unit in metres."""
 
+MAX_MESH_BYTES = 2 * 2**30
+"""The largest mesh file read: a plant model is megabytes; a bigger file is read whole
+into memory several times over (parsing, then triangles), so it is refused first."""
 MM_GUESS_EXTENT = 10.0
 """A file without units whose largest extent exceeds this is taken to be in millimetres."""
 
@@ -159,6 +162,11 @@ def load_mesh_file(path: str | Path, units: str | None = None) -> PlantMesh:
         )
     if not path.is_file():
         raise ValueError(f"mesh file not found: {path} (check the path and the working folder)")
+    size = path.stat().st_size
+    if size > MAX_MESH_BYTES:
+        raise ValueError(f"mesh file {path} holds {size / 2**30:.1f} GiB, more than the "
+                         f"{MAX_MESH_BYTES / 2**30:.0f} GiB a plant model may (reading it "
+                         f"whole could exhaust the memory): simplify or decimate the mesh")
     scene = _read_scene(path)
     parts = _geometry_parts(scene, path.parent)
     if not parts:

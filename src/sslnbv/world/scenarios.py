@@ -207,8 +207,10 @@ def read_views_file(path: str | Path) -> tuple[Pose, ...]:
     """Candidate poses from a file.
 
     Either JSON (a list of ``{"position": [x, y, z], "quaternion": [qx, qy, qz, qw]}`` or of
-    7-number lists, or ``{"views": [...]}`` as in a dataset's ``views.json``), or text with
-    one pose per line: ``x y z qx qy qz qw`` (commas allowed, ``#`` comments).
+    7-number lists, or ``{"views": [...]}`` as in a dataset's ``views.json``, whose
+    ``quaternion_order``, ``xyzw`` by default or ``wxyz``, is honoured and any other
+    refused), or text with one pose per line: ``x y z qx qy qz qw`` (commas allowed, ``#``
+    comments).
     """
     path = Path(path)
     if not path.is_file():
@@ -221,14 +223,23 @@ def read_views_file(path: str | Path) -> tuple[Pose, ...]:
         rows = _json_rows(json.loads(text)) if text.lstrip()[:1] in "[{" else _text_rows(text)
         poses = tuple(Pose(np.asarray(r[:3]), np.asarray(r[3:7])) for r in rows)
     except (ValueError, KeyError, TypeError, IndexError) as err:
-        raise ValueError(f"{path}: bad pose ({err}); each view needs x y z qx qy qz qw") from None
+        raise ValueError(f"{path}: bad pose ({err}); each view needs x y z qx qy qz qw "
+                         f"(or its quaternion_order's)") from None
     if not poses:
         raise ValueError(f"{path}: no views found")
     return poses
 
 
+QUATERNION_ORDERS = ("xyzw", "wxyz")
+"""The orders a views file may declare its quaternions in (``quaternion_order``)."""
+
+
 def _json_rows(data: object) -> list[list[float]]:
     items = data["views"] if isinstance(data, dict) else data
+    order = data.get("quaternion_order", "xyzw") if isinstance(data, dict) else "xyzw"
+    if order not in QUATERNION_ORDERS:
+        raise ValueError(f"quaternion_order {order!r} is not one of "
+                         f"{', '.join(QUATERNION_ORDERS)}")
     rows = []
     for item in items:  # type: ignore[union-attr]
         if isinstance(item, dict):
@@ -237,7 +248,10 @@ def _json_rows(data: object) -> list[list[float]]:
             row = list(item)
         if len(row) != 7:
             raise ValueError(f"expected 7 numbers, got {len(row)}")
-        rows.append([float(x) for x in row])
+        row = [float(x) for x in row]
+        if order == "wxyz":  # stored x y z qx qy qz qw
+            row = [*row[:3], *row[4:7], row[3]]
+        rows.append(row)
     return rows
 
 
