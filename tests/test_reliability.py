@@ -283,3 +283,83 @@ def test_4_a_huge_mesh_is_refused_with_its_size_and_the_units_hint(scale, tmp_pa
     code, out = invoke("scan", "--plant", path, "--views", "0", "--units", "m")
     assert_one_line_error(code, out, "plant", "measures", "units='mm'")
     assert ("9.6 m" if scale == 1 else "e+09") in out
+
+
+# -- 12. messages that do not mislead -------------------------------------------------------
+class _Evil:
+    def __reduce__(self):
+        return (print, ("this ran code from the checkpoint",))
+
+
+def _write_raw_checkpoint(path, payload):
+    import hashlib
+    import io
+
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    body = buf.getvalue()
+    path.write_bytes(b"SSLNBV-CHECKPOINT 2 sha256=%s\n" % hashlib.sha256(body).hexdigest()
+                     .encode() + body)
+
+
+def test_12_a_checkpoint_with_code_is_refused_without_advice_to_run_it(tmp_path):
+    bad = tmp_path / "evil.pt"
+    _write_raw_checkpoint(bad, {"format": 2, "model": _Evil()})
+    code, out = invoke("evaluate", "--planner", "sslnbv", "--plants", "toy", "--reps", "1",
+                       "--checkpoint", bad, "--out", tmp_path / "e")
+    assert_one_line_error(code, out, str(bad), "could run code")
+    assert "weights_only" not in out and "this ran code" not in out
+
+
+def test_12_weights_of_the_wrong_shape_are_one_user_error(tiny_run, tmp_path):
+    from sslnbv.learning.checkpoint import save_checkpoint
+
+    ckpt = load_checkpoint(tiny_run / "checkpoint.pt")
+    name = next(k for k, v in ckpt["model"].items() if v.ndim == 2)
+    ckpt["model"][name] = ckpt["model"][name][:1]
+    bad = save_checkpoint(tmp_path / "edited.pt", ckpt)
+    code, out = invoke("show", "--plant", "toy", "--planner", "sslnbv", "--checkpoint", bad,
+                       "--out", tmp_path / "s")
+    assert_one_line_error(code, out, "weights do not fit", "size mismatch")
+
+
+@pytest.mark.parametrize("args, needles, banned", [
+    (("--planner", "sslnbv"), ("needs a checkpoint", "s1-fold1"), "checkpoint=PATH"),
+    (("--units", "cm"), ("units must be one of m, mm", "'cm'"), "Traceback"),
+])
+def test_12_show_speaks_plainly(args, needles, banned, tmp_path):
+    code, out = invoke("show", "--plant", "toy", *args, "--out", tmp_path / "s")
+    assert_one_line_error(code, out, *needles)
+    assert banned not in out
+
+
+def test_12_a_full_disk_names_the_file_being_written(tmp_path, monkeypatch):
+    import errno
+
+    import sslnbv.evaluation.journal as journal
+
+    real_open = open
+
+    class Full:
+        def __init__(self, *args, **kwargs):
+            self.fh = real_open(*args, **kwargs)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")  # as write() raises it
+
+        def writelines(self, lines):
+            self.fh.writelines(lines)
+
+    monkeypatch.setattr(journal, "open", Full, raising=False)
+    out_dir = tmp_path / "E"
+    code, out = invoke(*EVAL, "--planner", "random", "--reps", "1", "--out", out_dir)
+    last = out.strip().splitlines()[-1]
+    assert code == 2 and str(out_dir / "records.jsonl") in last and "disk is full" in last, out

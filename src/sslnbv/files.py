@@ -242,7 +242,20 @@ def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        tmp.write_text(text)
+        with named_os_error(tmp):
+            tmp.write_text(text)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+@contextmanager
+def named_os_error(path: str | Path) -> Iterator[None]:
+    """Give an ``OSError`` raised without a file name (a full disk met by ``write``) the
+    name of ``path``, the file being written, so that its one line names it."""
+    try:
+        yield
+    except OSError as err:
+        if err.filename is None and err.errno is not None:
+            raise type(err)(err.errno, err.strerror or str(err), str(path)) from err
+        raise

@@ -48,9 +48,10 @@ def _global_options(
 def describe_error(err: BaseException) -> str:
     """The one line a user reads for ``err``."""
     if isinstance(err, OSError) and err.errno is not None and err.strerror:
-        where = err.filename if err.filename is not None else "a file"
         hint = OS_ERROR_HINTS.get(err.errno, err.strerror)
-        return f"{where}: {err.strerror} ({hint})"
+        if err.filename is None:  # the writers name their file (files.named_os_error)
+            return f"{err.strerror} ({hint})"
+        return f"{err.filename}: {err.strerror} ({hint})"
     text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
     return next((line for line in text.splitlines() if line.strip()), type(err).__name__)
 

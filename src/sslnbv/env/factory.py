@@ -11,6 +11,7 @@ from sslnbv.env.cycle import ReconstructionCycle, organ_weight_table
 from sslnbv.geometry.metrics import get_label
 from sslnbv.world.ground_truth import ground_truth_cloud, ground_truth_organs
 from sslnbv.world.mesh import PlantMesh
+from sslnbv.world.meshfile import UNIT_SCALE_M
 from sslnbv.world.plants import plant_label
 from sslnbv.world.robot import Sensor, SensorSource, load_sensor
 from sslnbv.world.scenarios import Placement, Scenario
@@ -51,6 +52,9 @@ class CycleFactory:
     def __post_init__(self) -> None:
         if not self.plants:
             raise ValueError("a cycle factory needs at least one plant")
+        if self.units is not None and self.units not in UNIT_SCALE_M:
+            raise ValueError(f"units must be one of {', '.join(UNIT_SCALE_M)}, got "
+                             f"{self.units!r}")
         get_label(self.label)  # an unknown label fails here, before any plant is built
         organ_weight_table(self.organ_weights)  # and so does an unknown organ
         if isinstance(self.sensor, str):

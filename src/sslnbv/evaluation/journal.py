@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from sslnbv.evaluation.harness import CycleRecord, Episode
+from sslnbv.files import named_os_error
 from sslnbv.world.scenarios import Placement
 
 JOURNAL_NAME = "records.jsonl"
@@ -86,14 +87,14 @@ class Journal:
                             "s" if len(damaged) > 1 else "")
         header = json.dumps({"job": job, "folds": {**kept, **folds}}, sort_keys=True)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "w") as fh:  # rewritten whole: drops a torn last line
+        with named_os_error(self.path), open(self.path, "w") as fh:  # drops a torn line
             fh.write(header + "\n")
             fh.writelines(json.dumps(record_to_dict(r)) + "\n" for r in self.done.values())
 
     def append(self, record: CycleRecord) -> None:
         """Keep ``record`` (on disk at once)."""
         self.done[record.episode] = record
-        with open(self.path, "a") as fh:
+        with named_os_error(self.path), open(self.path, "a") as fh:
             fh.write(json.dumps(record_to_dict(record)) + "\n")
 
 

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from sslnbv.files import named_os_error
 from sslnbv.learning.config import NetworkConfig, config_from_dict
 from sslnbv.learning.network import PCNBVNet, bf16_is_fast
 
@@ -68,7 +69,7 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
                                       hashlib.sha256(body).hexdigest().encode())
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        with open(tmp, "wb") as fh:
+        with named_os_error(tmp), open(tmp, "wb") as fh:
             fh.write(header)
             fh.write(body)
             fh.flush()
@@ -98,6 +99,12 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     try:
         ckpt = torch.load(io.BytesIO(body), map_location=map_location, weights_only=True)
     except Exception as err:  # noqa: BLE001 - whatever torch makes of bad bytes
+        if "weights_only" in str(err) or "Unsupported global" in str(err):
+            # torch's advice (weights_only=False) would run the file's pickled code
+            raise ValueError(f"{path} holds Python objects other than tensors and plain "
+                             f"values, which are refused: loading them could run code from "
+                             f"the file. Use checkpoints written by sslnbv's trainers, from "
+                             f"a source you trust") from err
         first = next(iter(str(err).splitlines()), "")
         raise _corrupt(path, f"{type(err).__name__}: {first}") from err
     if not isinstance(ckpt, dict) or any(k not in ckpt for k in REQUIRED_KEYS):
@@ -154,11 +161,22 @@ def network_from_checkpoint(ckpt: dict, device: torch.device) -> PCNBVNet:
     same arithmetic at a tenth of the speed (an 11-vote `fast` prediction: 0.82 s
     against 0.125 s in fp32 on an AVX2-only CPU), and the weights are fp32 either way.
     """
-    cfg = config_from_dict(NetworkConfig, ckpt["network_config"])
+    try:
+        cfg = config_from_dict(NetworkConfig, ckpt["network_config"])
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"the checkpoint's network_config is damaged ({err}): train again"
+                         ) from None
     if cfg.precision == "bf16" and not bf16_is_fast(device):
         cfg = dataclasses.replace(cfg, precision="auto")
     net = PCNBVNet(cfg, int(ckpt["n_candidates"]))
-    net.load_state_dict(ckpt["model"])
+    try:
+        net.load_state_dict(ckpt["model"])
+    except (RuntimeError, KeyError, TypeError) as err:  # shapes or names that do not fit
+        lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+        detail = lines[1] if len(lines) > 1 else (lines[0] if lines else type(err).__name__)
+        raise ValueError(f"the checkpoint's weights do not fit the network its "
+                         f"network_config describes ({detail}): it is damaged or was "
+                         f"edited; use the checkpoint its training run wrote") from None
     return net.to(device)
 
 

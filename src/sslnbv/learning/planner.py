@@ -56,8 +56,9 @@ class LearnedPlanner(Planner):
                  device: torch.device | None = None, votes: int = 1,
                  mirror: bool = False) -> None:
         if checkpoint is None:
-            raise ValueError("a learned planner needs a checkpoint: pass checkpoint=PATH "
-                             "(train one with the SSL-NBV or PC-NBV trainer)")
+            raise ValueError("a learned planner needs a checkpoint: a training run's "
+                             "checkpoint.pt, or a shipped network such as s1-fold1 (train "
+                             "one with the SSL-NBV or PC-NBV trainer)")
         if votes < 1:
             raise ValueError(f"votes must be at least 1, got {votes}")
         self.votes, self.mirror = votes, mirror

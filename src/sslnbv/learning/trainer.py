@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from sslnbv.env import ReconstructionCycle
+from sslnbv.files import named_os_error
 from sslnbv.learning.buffer import ReplayBatch, ReplayBuffer
 from sslnbv.learning.checkpoint import (
     CHECKPOINT_NAME,
@@ -113,8 +114,9 @@ class MetricsLog:
         self._writer.writerows(kept)
 
     def write(self, row: dict[str, Any]) -> None:
-        self._writer.writerow({k: "" if v is None else v for k, v in row.items()})
-        self._fh.flush()
+        with named_os_error(self._fh.name):
+            self._writer.writerow({k: "" if v is None else v for k, v in row.items()})
+            self._fh.flush()
 
     def close(self) -> None:
         self._fh.close()
