@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from dataclasses import replace
 
+import pytest
+
 from sslnbv.evaluation import harness
 from sslnbv.evaluation.backends import LocalBackend
 from sslnbv.evaluation.crossval import EvalConfig, evaluate_planner, run_evaluation
@@ -49,14 +51,17 @@ def test_a_rerun_runs_only_the_cycles_not_kept(tmp_path, small_s1):
     run_evaluation(small_s1, "random", tmp_path, config, progress=lambda: ran.append(1))
     assert len(ran) == 2  # the torn record and the missing one
     assert _cycles(tmp_path / "runs.csv") == _cycles_text(first)
-    other = {"plants": ("toy",), "reps": 4, "seed": 4, "workers": 1}  # another job: afresh
-    evaluate_planner(small_s1, "random", tmp_path, progress=lambda: ran.append(1), **other)
+    other = {"plants": ("toy",), "reps": 4, "seed": 4, "workers": 1}  # another job: afresh,
+    with pytest.raises(FileExistsError, match="another evaluate job"):  # with overwrite
+        evaluate_planner(small_s1, "random", tmp_path, **other)
+    evaluate_planner(small_s1, "random", tmp_path, progress=lambda: ran.append(1),
+                     overwrite=True, **other)
     assert len(ran) == 6
     for protocol in ({"move_cost_per_m": 0.5}, {"stop_gain_ratio": 0.5},
                      {"distance_budget_m": 1.0}, {"organ_weights": {"fruit": 5.0}}):
         changed = {**other, **protocol}  # another protocol: afresh
         evaluate_planner(small_s1, "random", tmp_path, progress=lambda: ran.append(1),
-                         **changed)
+                         overwrite=True, **changed)
         assert len(ran) == 10, protocol
         evaluate_planner(small_s1, "random", tmp_path, progress=lambda: ran.append(1),
                          **changed)

@@ -53,6 +53,9 @@ class CycleFactory:
     def __post_init__(self) -> None:
         if not self.plants:
             raise ValueError("a cycle factory needs at least one plant")
+        if self.units is not None and self.units not in UNIT_SCALE_M:
+            raise ValueError(f"units must be one of {', '.join(UNIT_SCALE_M)}, got "
+                             f"{self.units!r}")
         get_label(self.label)  # an unknown label fails here, before any plant is built
         organ_weight_table(self.organ_weights)  # and so does an unknown organ
         if self.units is not None and self.units not in UNIT_SCALE_M:
@@ -95,8 +98,33 @@ class CycleFactory:
 
     def mesh(self, plant: str) -> PlantMesh:
         if plant not in self._meshes:
-            self._meshes[plant] = load_plant_model(plant, self.units)
+            mesh = load_plant_model(plant, self.units)
+            self._check_size(plant, mesh)  # before its ground truth is sampled
+            self._meshes[plant] = mesh
         return self._meshes[plant]
+
+    def _check_size(self, plant: str, mesh: PlantMesh) -> None:
+        """Refuse a plant larger than the scenario's workspace: its points outside it are
+        cropped from every view, and sampling its surface at the scenario's voxel size
+        (P^o) could take more memory than the machine has. Most often a file in
+        millimetres read as metres."""
+        lo, hi = self.scenario.workspace_bounds_m
+        size = np.ptp(mesh.vertices, axis=0)
+        v = mesh.vertices[mesh.triangles]
+        area = 0.5 * float(np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]),
+                                          axis=1).sum())
+        samples = area * GROUND_TRUTH_SAMPLES / self.scenario.processing.voxel_size_m ** 2
+        if size.max() <= OVERSIZE * float(np.max(hi - lo)) and samples <= MAX_SURFACE_SAMPLES:
+            return
+        units = mesh.meta.get("units", "") if mesh.meta else ""
+        why = (f"more than {OVERSIZE:g} times the workspace {_dims(hi - lo)} m of scenario "
+               f"{self.scenario.name}" if size.max() > OVERSIZE * float(np.max(hi - lo)) else
+               f"{area:.3g} m2 of surface, {samples:.2g} ground-truth samples at its voxel "
+               f"size, more than the memory budget of {MAX_SURFACE_SAMPLES:.0g}")
+        raise ValueError(f"plant {plant!r} measures {_dims(size)} m"
+                         + (f" (units {units})" if units else "") + f", {why}: if the file "
+                         "is in millimetres, load it with units='mm'; else scale the model "
+                         "to the plant's size")
 
     def check_plants(self, placement: Placement | None = None) -> None:
         """Fail before a run when a plant yields no points in any view: wrong units, a
@@ -106,7 +134,21 @@ class CycleFactory:
         for plant in self.plants:
             source = self._probe(plant, placement)
             if not any(len(source.capture(v)) for v in range(len(source.candidates))):
+                if isinstance(source, SensorSource):
+                    raise ValueError(self._no_sensor_points(source))
                 raise ValueError(self._no_points(plant, len(source.candidates)))
+
+    @staticmethod
+    def _no_sensor_points(source: SensorSource) -> str:
+        """The driver's own words where its captures all failed: no units or plant file
+        is involved."""
+        n = len(source.candidates)
+        if source.failures:
+            return (f"sensor plug-in {source.name} gave no points in any of the {n} views: "
+                    f"every capture failed ({len(source.failures)} of them), the last with "
+                    f"{source.failures[-1]} (the driver's error, not sslnbv's)")
+        return (f"sensor plug-in {source.name} gave no points in any of the {n} views: its "
+                f"capture() returned only empty frames; check the driver and its camera")
 
     def _probe(self, plant: str, placement: Placement | None) -> ViewSource:
         if self.dataset is not None:
@@ -124,6 +166,16 @@ class CycleFactory:
                 f"{size}the workspace {_dims(hi - lo)} m, from ({_dims(lo, ', ')}) to "
                 f"({_dims(hi, ', ')}); "
                 f"check --units (m or mm), the plant's placement and the camera")
+
+
+OVERSIZE = 3.0
+"""A plant may exceed its scenario's workspace (leaves reach out of it) by this factor at
+most: beyond, it is no plant of the scenario (most often a file in mm read as m)."""
+GROUND_TRUTH_SAMPLES = 6.0
+"""Surface samples per voxel area drawn for P^o (:func:`~sslnbv.world.ground_truth.
+ground_truth_cloud`)."""
+MAX_SURFACE_SAMPLES = 5e7
+"""The memory budget of a plant's P^o: surface samples (24 bytes each, and a k-d tree)."""
 
 
 def _dims(v: np.ndarray, sep: str = " x ") -> str:

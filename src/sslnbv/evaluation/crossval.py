@@ -20,6 +20,7 @@ from sslnbv.evaluation.harness import (
 )
 from sslnbv.evaluation.journal import JOURNAL_NAME, Journal
 from sslnbv.evaluation.protocol import EvalConfig
+from sslnbv.files import RunDirectory
 from sslnbv.learning.checkpoint import checkpoint_label, checkpoint_meta
 from sslnbv.planners.base import PlannerSpec, check_planner
 from sslnbv.spec import build_specs, recorded
@@ -58,8 +59,12 @@ def run_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: Path
     a progress bar). Cycles are kept as they finish (:mod:`~sslnbv.evaluation.journal`):
     a rerun into ``out_dir`` runs only the ones missing."""
     job = prepare_evaluation(scenario, planner, out_dir, config)
-    run_jobs([job], config, f"{job.planner.name} on {scenario.name}", progress)
-    summary = finish_evaluation(job)
+    try:
+        run_jobs([job], config, f"{job.planner.name} on {scenario.name}", progress)
+        summary = finish_evaluation(job)
+    except BaseException:
+        job.release(failed=True)
+        raise
     if compare:
         from sslnbv.evaluation.figures import plot_recon_curves
 
@@ -83,6 +88,15 @@ class EvalJob:
     journal: Journal
     wall_time_s: float = 0.0
     """Wall time of its cycles: with other jobs interleaved, the share that ended in its."""
+    run_dir: RunDirectory | None = None
+    """``out_dir`` held for the job until :func:`finish_evaluation`."""
+
+    def release(self, failed: bool = False) -> None:
+        """Let go of ``out_dir``: the job finished (a run it replaced is removed) or
+        ``failed`` (that run is put back)."""
+        if self.run_dir is not None:
+            self.run_dir.abort() if failed else self.run_dir.commit()
+            self.run_dir = None
 
 
 def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: Path,
@@ -109,8 +123,9 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
     journal_path = Path(out_dir) / JOURNAL_NAME
     if config.redo and journal_path.is_file():
         journal_path.unlink()
-    journal = Journal(Path(out_dir), _job_key(scenario, planner, config, label),
-                      _fold_keys(planner, sets))
+    key = _job_key(scenario, planner, config, label)
+    run_dir = hold_results(Path(out_dir), key, config.overwrite)
+    journal = Journal(Path(out_dir), key, _fold_keys(planner, sets))
     batches = []
     for fold in sets:
         todo = [e for e in episodes if e.fold == fold and e not in journal.done]
@@ -118,7 +133,32 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
             batches.append(EpisodeBatch(factory, planner.name, todo, planner.kwargs(fold),
                                         stop))
     return EvalJob(scenario, planner, Path(out_dir), config, sets, label, episodes, batches,
-                   journal)
+                   journal, run_dir=run_dir)
+
+
+RESULT_FILES = (JOURNAL_NAME, "summary.json", "runs.csv", "recon_ratio.png",
+                "recon_distance.png", "compare.png")
+"""What an evaluation writes into its directory: what ``overwrite`` replaces."""
+
+
+def hold_results(out_dir: Path, key: dict[str, Any], overwrite: bool) -> RunDirectory:
+    """``out_dir`` held for the evaluation job ``key`` (:class:`~sslnbv.files.RunDirectory`):
+    results of the same job (the code's commit aside: the journal starts those afresh) are
+    continued, another job's refused unless ``overwrite``."""
+    identity = {k: v for k, v in key.items() if k != "code"}
+
+    def journal_job(path: Path) -> dict[str, Any] | None:  # results without a job file
+        lines = (path / JOURNAL_NAME).read_text(errors="replace").splitlines()[:1] \
+            if (path / JOURNAL_NAME).is_file() else []
+        try:
+            job = json.loads(lines[0]).get("job") if lines else None
+        except (ValueError, AttributeError):
+            return None
+        return {k: v for k, v in job.items() if k != "code"} if isinstance(job, dict) \
+            else None
+
+    return RunDirectory(out_dir, "evaluate", identity, RESULT_FILES, overwrite=overwrite,
+                        resume=not overwrite, adopt=journal_job).open()
 
 
 def _job_key(scenario: Scenario, planner: PlannerSpec, config: EvalConfig,
@@ -170,7 +210,9 @@ def finish_evaluation(job: EvalJob) -> dict:
     extra = {"folds": list(job.sets), "test_plants": [list(s) for s in job.sets.values()],
              "wall_time_s": round(job.wall_time_s, 2), "ig_label": job.label,
              **recorded(job.planner, "summary"), **recorded(job.config, "summary")}
-    return write_results(job.out_dir, records, job.scenario.name, job.planner.name, extra)
+    summary = write_results(job.out_dir, records, job.scenario.name, job.planner.name, extra)
+    job.release()
+    return summary
 
 
 def _fold_checkpoint(planner: PlannerSpec, fold: int) -> Path:

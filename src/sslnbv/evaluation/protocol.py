@@ -70,6 +70,10 @@ class EvalConfig(Spec):
     ig-oracle maximises)."""
     execution: Execution = option(default_factory=Execution)
     """Where the cycles run."""
+    overwrite: bool = False
+    """Replace the results of another job in the output directory (a different planner,
+    seed, label, ...), refused otherwise. The old results are set aside and removed only
+    once the new evaluation has finished (:class:`~sslnbv.files.RunDirectory`)."""
     redo: bool = option(False, cli=False)
     """Discard the cycles kept in the output directory (``records.jsonl``) and run them
     all again, even where they answer the same question (``sslnbv experiment --force``)."""
