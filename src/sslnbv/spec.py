@@ -36,7 +36,7 @@ RECORD_KINDS = ("key", "summary", "both")
 def option(default: Any = MISSING, *, default_factory: Any = MISSING, low: float | None = None,
            high: float | None = None, choices: Iterable[Any] | Callable[[], Iterable[Any]]
            | None = None, flag: str | None = None, parse: Callable[[str], Any] | None = None,
-           record: str | None = None, cli: bool = True) -> Any:
+           record: str | None = None, cli: bool = True, multiple: bool = False) -> Any:
     """A spec field with its checks.
 
     Parameters
@@ -56,11 +56,13 @@ def option(default: Any = MISSING, *, default_factory: Any = MISSING, low: float
         One of :data:`RECORD_KINDS`.
     cli : bool
         Whether the command line offers it.
+    multiple : bool
+        A tuple of text the command line gathers from the flag given again and again.
     """
     if record is not None and record not in RECORD_KINDS:
         raise ValueError(f"record must be one of {RECORD_KINDS}, got {record!r}")
     meta = {"low": low, "high": high, "choices": choices, "flag": flag, "parse": parse,
-            "record": record, "cli": cli}
+            "record": record, "cli": cli, "multiple": multiple}
     return dataclasses.field(default=default, default_factory=default_factory,
                              metadata=meta)
 

@@ -12,7 +12,7 @@ from sslnbv.cli.app import command, emit_json
 from sslnbv.cli.specs import with_specs
 from sslnbv.env.factory import Scan
 from sslnbv.evaluation.protocol import EvalConfig
-from sslnbv.learning.config import ActorConfig
+from sslnbv.learning.config import ActorConfig, TrainSpec
 from sslnbv.planners.base import PlannerSpec
 from sslnbv.progress import console
 from sslnbv.ray_support import Execution
@@ -214,47 +214,23 @@ def ranking(world: WorldSpec,
 
 
 @command
-@with_specs(world=WorldSpec, actors=ActorConfig, defaults={"actors": 0})
-def train(world: WorldSpec, actors: ActorConfig,
-          method: str = typer.Option("sslnbv", help="sslnbv (online, weakly supervised) or "
-                                     "pcnbv (offline, strongly supervised)."),
-          fold: int = typer.Option(1, help="Fold: its test plants are never seen."),
-          iterations: int | None = typer.Option(None, min=1, help="T (sslnbv) or steps "
-                                                "(pcnbv); default: the paper's."),
-          preset: str = typer.Option("paper", help="paper, fast (CPU) or tiny (tests)."),
-          init: Path | None = typer.Option(None, help="Start from this checkpoint."),
-          resume: bool = typer.Option(False, help="Continue the run in --out."),
-          overwrite: bool = typer.Option(False, help="Replace the run already in --out."),
-          out: Path = typer.Option(..., help="Run directory: checkpoint.pt, metrics.csv."),
-          seed: int = typer.Option(0, min=0, help="Seed of the run."),
-          plants_: str | None = typer.Option(None, "--plants", help="Training plants "
-                                             "instead of the fold's (ids or meshes)."),
-          dataset: Path | None = typer.Option(None, help="Train on a pre-collected dataset."),
-          samples: int | None = typer.Option(None, min=1, help="pcnbv: F, samples."),
-          units: str | None = UNITS, json_out: bool = JSON,
-          label: str | None = typer.Option(None, help="IG label: share (Eq. 2), count, "
-                                           "log_count, growth; pcnbv also coverage."),
-          precision: str | None = typer.Option(None, help="fp32, bf16 or auto."),
-          sensor: str | None = SENSOR,
-          settings: list[str] | None = typer.Option(None, "--set", help="KEY=VALUE: a "
-                                                    "field of SSLConfig / OfflineConfig, "
-                                                    "e.g. --set network.knn=8.")) -> None:
+@with_specs(world=WorldSpec, job=TrainSpec, actors=ActorConfig,
+            defaults={"actors": 0})
+def train(world: WorldSpec, job: TrainSpec, actors: ActorConfig, json_out: bool = JSON,
+          out: Path = typer.Option(..., help="Run directory: checkpoint.pt, metrics.csv.")
+          ) -> None:
     """Train SSL-NBV online or PC-NBV offline on a fold's training plants."""
+    from dataclasses import asdict
+
     from sslnbv.learning.train import train_method
 
-    if resume and overwrite:
-        raise ValueError("--resume continues the run in --out, --overwrite replaces it: "
-                         "choose one")
-    result = train_method(
-        method, world.build(), out, fold=fold, iterations=iterations, preset=preset,
-        init=init, resume=resume, seed=seed, plants=tuple(_csv(plants_)) or None,
-        dataset=dataset, samples=samples, units=units, label=label, precision=precision,
-        overwrite=overwrite, sensor=sensor, settings=settings or (),
-        actors=actors if actors.actors else None)
+    options = {k: v for k, v in asdict(job).items() if k != "method"}
+    result = train_method(job.method, world.build(), out, actors if actors.actors else None,
+                          **options)
     if json_out:
         return emit_json(result)
-    console.print(f"{method}: {result['iterations']} iterations, {result['annotations']} "
-                  f"annotations, checkpoint {result['checkpoint']}")
+    console.print(f"{job.method}: {result['iterations']} iterations, "
+                  f"{result['annotations']} annotations, checkpoint {result['checkpoint']}")
 
 
 @command

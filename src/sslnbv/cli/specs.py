@@ -29,6 +29,8 @@ FLAG_TYPES = (str, int, float, bool, Path)
 def _flag_type(hint: Any, meta: typing.Mapping[str, Any]) -> Any:
     """The type a flag holds for a field of type ``hint``: text where the field parses
     it, else the one plain type of the hint (str where the hint admits text)."""
+    if meta.get("multiple"):
+        return list[str] | None
     union = typing.get_origin(hint) in (typing.Union, types.UnionType)
     args = [a for a in typing.get_args(hint) if a is not type(None)] if union else [hint]
     base = str if meta.get("parse") or str in args else args[0]
@@ -52,7 +54,9 @@ def spec_parameters(cls: type, hide: tuple[str, ...] = (), defaults: dict[str, A
         owner = _owner(cls, path)
         required = f.default is MISSING and f.default_factory is MISSING
         default: Any = (defaults or {}).get(f.name, ... if required else f.default)
-        if f.metadata.get("parse") and isinstance(default, tuple):  # as the user types it
+        if f.metadata.get("multiple"):
+            default = None  # the flag not given: the field's own default
+        elif f.metadata.get("parse") and isinstance(default, tuple):  # as the user types it
             default = ",".join(map(str, default))
         params.append(inspect.Parameter(
             f.name, inspect.Parameter.KEYWORD_ONLY,
@@ -108,12 +112,15 @@ def with_specs(hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = Non
             raise TypeError(f"{fn.__name__}: two options share a name in {names}")
         parsers = {f.name: f.metadata["parse"] for cls in specs.values()
                    for _, f in flat_fields(cls) if f.metadata.get("parse")}
+        multi = {f.name for cls in specs.values() for _, f in flat_fields(cls)
+                 if f.metadata.get("multiple")}
 
         @functools.wraps(fn)
         def run(**kwargs: Any) -> Any:
             built = {}
             for name, cls in specs.items():
                 values = {p.name: kwargs.pop(p.name) for p in added[name]}
+                values = {k: v for k, v in values.items() if v is not None or k not in multi}
                 try:
                     built[name] = build_specs((cls,), {k: _parsed(parsers, k, v)
                                                        for k, v in values.items()})[0]

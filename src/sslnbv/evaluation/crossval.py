@@ -168,7 +168,8 @@ def _job_key(scenario: Scenario, planner: PlannerSpec, config: EvalConfig,
     world = hashlib.sha256(repr(scenario).encode()).hexdigest()
     from sslnbv.learning.train import git_commit
 
-    return {"scenario": world, "code": git_commit(), **recorded(planner, "key"),
+    return {"scenario": world, "code": git_commit(), "planner": planner.name,
+            **recorded(planner, "key"),
             **recorded(config, "key"), "label": label}
 
 

@@ -14,10 +14,11 @@ import dataclasses
 import typing
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, TypeVar
 
 from sslnbv.ray_support import Execution
-from sslnbv.spec import Spec, check_fields, option
+from sslnbv.spec import Spec, check_fields, items, option
 
 C = TypeVar("C")
 
@@ -207,6 +208,58 @@ class ActorConfig(Spec):
     execution: Execution = option(default_factory=Execution)
     """local: the actors take turns in this process; ray: one Ray actor each, in
     parallel (:mod:`sslnbv.ray_support`)."""
+
+
+METHODS = ("sslnbv", "pcnbv")
+"""The trainers: online self-supervised SSL-NBV, offline strongly supervised PC-NBV."""
+
+
+@dataclass(frozen=True)
+class TrainSpec(Spec):
+    """A training run of ``sslnbv train`` besides its scenario and directory (the configs'
+    own fields are ``settings``: :class:`~sslnbv.learning.config.SSLConfig`,
+    :class:`~sslnbv.learning.config.OfflineConfig`)."""
+
+    method: str = option("sslnbv", choices=METHODS)
+    """sslnbv (online, weakly supervised) or pcnbv (offline, strongly supervised)."""
+    fold: int = option(1, low=1)
+    """Cross-validation fold: its test plants are never seen."""
+    iterations: int | None = option(None, low=1)
+    """T: iterations (sslnbv) or optimisation steps (pcnbv); default: the paper's."""
+    preset: str = option("paper", choices=("paper", "fast", "tiny"))
+    """paper, fast (CPU) or tiny (tests)."""
+    init: Path | None = None
+    """Start from this checkpoint (fine-tuning): a path or a shipped network's name."""
+    resume: bool = False
+    """Continue the run in the directory where it stopped."""
+    overwrite: bool = False
+    """Replace the run already in the directory (set aside until the new one has run)."""
+    seed: int = option(0, low=0)
+    """Seed of the run."""
+    plants: tuple[str, ...] | None = option(None, parse=items)
+    """Training plants instead of the fold's (ids or mesh files); the run has no fold."""
+    dataset: Path | None = None
+    """Train on a pre-collected dataset."""
+    samples: int | None = option(None, low=1)
+    """pcnbv: F, the offline training samples."""
+    units: str | None = None
+    """m or mm, where a mesh file does not say."""
+    label: str | None = None
+    """IG label: share (Eq. 2, the paper's), count, log_count, growth; pcnbv also coverage
+    (ground truth, its default). Default: init's, else the method's."""
+    precision: str | None = option(None, choices=("fp32", "bf16", "auto"))
+    """fp32, bf16 or auto (bf16 where the hardware has it). Default: the preset's."""
+    sensor: str | None = None
+    """A robot instead of the simulator: module:factory or file.py:factory."""
+    settings: tuple[str, ...] = option((), flag="set", multiple=True)
+    """KEY=VALUE: any field of the method's config (SSLConfig / OfflineConfig), e.g. --set
+    rho=0.9 --set network.knn=8; applied last, recorded in the checkpoint."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.resume and self.overwrite:
+            raise ValueError("resume continues the run in the directory, overwrite replaces "
+                             "it: choose one")
 
 
 _FAST_NET = {"n_points": 256, "knn": 8, "growth": 8, "prep_channels": 16, "mlp1": (256, 256),

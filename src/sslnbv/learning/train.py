@@ -11,15 +11,21 @@ import uuid
 from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.files import RunDirectory
 from sslnbv.learning.actors import ActorConfig, train_actors
-from sslnbv.learning.checkpoint import CHECKPOINT_NAME, load_checkpoint, resolve_checkpoint
+from sslnbv.learning.checkpoint import (
+    CHECKPOINT_NAME,
+    checkpoint_meta,
+    load_checkpoint,
+    resolve_checkpoint,
+)
 from sslnbv.learning.config import (
     OfflineConfig,
     SSLConfig,
+    TrainSpec,
     apply_overrides,
     offline_config,
     parse_settings,
@@ -36,61 +42,44 @@ from sslnbv.world.scenarios import Scenario
 log = logging.getLogger(__name__)
 C = TypeVar("C", SSLConfig, OfflineConfig)
 
-METHODS = ("sslnbv", "pcnbv")
 RUN_FILES = (CHECKPOINT_NAME, "metrics.csv")
 """What a run directory holds."""
 RUN_OUTPUTS = (*RUN_FILES, "checkpoint-*.pt")
 """Every file a run writes, its snapshots included: what ``overwrite`` replaces."""
 
 
-def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 1,
-                 iterations: int | None = None, preset: str = "paper",
-                 init: Path | None = None, resume: bool = False, seed: int = 0,
-                 plants: tuple[str, ...] | None = None, dataset: Path | None = None,
-                 samples: int | None = None, units: str | None = None,
-                 label: str | None = None, precision: str | None = None,
-                 overwrite: bool = True, sensor: str | None = None,
-                 settings: Sequence[str] = (), actors: ActorConfig | None = None) -> dict:
-    """Train ``method`` and return a summary (iterations, annotations, checkpoint, time).
+def train_method(method: str, scenario: Scenario, out_dir: Path,
+                 actors: ActorConfig | None = None, **options: Any) -> dict:
+    """Train ``method`` and return a summary (iterations, annotations, checkpoint, time);
+    ``options`` are the fields of :class:`TrainSpec`.
 
-    ``out_dir`` is held by this process for the run (:func:`~sslnbv.files.held_directory`);
-    a run already in it is replaced only with ``overwrite`` (``sslnbv train`` passes
-    ``--overwrite``, default off) and continued with ``resume``.
-
-    ``plants``: train on these instead of ``fold``'s training plants; the run then has no
-    fold (None in its provenance and summary). ``label``: the IG label trained on; default
-    the ``init`` checkpoint's (fine-tuning keeps what the network predicts), else the
-    config's (SSL-NBV: Eq. 2's share; PC-NBV: ground-truth coverage). ``precision``:
-    fp32, bf16 or auto (default: the config's). ``sensor``: a robot driver's
-    ``module:factory`` (:mod:`sslnbv.world.robot`) that captures the views instead of the
-    simulator. ``settings``: ``KEY=VALUE`` overrides of any config field (``sslnbv train
-    --set``, :func:`~sslnbv.learning.config.parse_settings`), applied last; the checkpoint
-    records the config trained with. ``actors``: SSL-NBV with k robots feeding one
-    learner (:mod:`~sslnbv.learning.actors`).
+    ``out_dir`` is held by this process for the run (:class:`~sslnbv.files.RunDirectory`);
+    a run already in it is replaced only with ``overwrite`` and continued with ``resume``.
+    ``actors``: SSL-NBV with k robots feeding one learner (:mod:`~sslnbv.learning.actors`).
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose sslnbv or pcnbv")
+    o = TrainSpec(method=method, **options)
+    init = o.init
     if init is not None and not resolve_checkpoint(init).is_file():
-        raise FileNotFoundError(f"--init checkpoint not found: {init}")
-    if dataset is not None:
-        read_dataset_meta(dataset)  # fails clearly when it is not a dataset
-    train_plants = plants or scenario.training_plants(fold)
-    run_fold = None if plants else fold  # chosen plants are no fold's
+        raise FileNotFoundError(f"init checkpoint not found: {init}")
+    if o.dataset is not None:
+        read_dataset_meta(o.dataset)  # fails clearly when it is not a dataset
+    train_plants = o.plants or scenario.training_plants(o.fold)
+    run_fold = None if o.plants else o.fold  # chosen plants are no fold's
     overrides: dict = {"views_per_cycle": scenario.n_views}
-    if label is None and init is not None:
-        label = load_checkpoint(init)["train_config"].get("label")
+    label = o.label if o.label is not None or init is None else \
+        checkpoint_meta(init).recorded_label
     if label is not None:
         overrides["label"] = label
-    if precision is not None:
-        overrides["network"] = {"precision": precision}
+    if o.precision is not None:
+        overrides["network"] = {"precision": o.precision}
     key = _scenario_key(scenario)
     t0 = time.perf_counter()
     trainer: Callable[..., Path]  # the trainer with its config bound
     if method == "sslnbv":
-        if iterations is not None:
-            overrides["iterations"] = iterations
-        asked_settings = parse_settings(SSLConfig, settings)
-        ssl = _init_network(apply_overrides(ssl_config(preset, key, **overrides),
+        if o.iterations is not None:
+            overrides["iterations"] = o.iterations
+        asked_settings = parse_settings(SSLConfig, o.settings)
+        ssl = _init_network(apply_overrides(ssl_config(o.preset, key, **overrides),
                                             asked_settings), init, asked_settings)
         total, trainer = ssl.iterations, (partial(train_sslnbv, ssl) if actors is None
                                           else partial(train_actors, ssl, actors))
@@ -98,15 +87,15 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
         cycle_label, net_precision = ssl.label, ssl.network.precision
     else:
         if actors is not None:
-            raise ValueError("--actors is a mode of online training: use --method sslnbv")
-        if samples is not None:
-            overrides["n_samples"] = samples
-        asked_settings = parse_settings(OfflineConfig, settings)
-        off = _init_network(apply_overrides(offline_config(preset, key, **overrides),
+            raise ValueError("actors is a mode of online training: use the method sslnbv")
+        if o.samples is not None:
+            overrides["n_samples"] = o.samples
+        asked_settings = parse_settings(OfflineConfig, o.settings)
+        off = _init_network(apply_overrides(offline_config(o.preset, key, **overrides),
                                             asked_settings), init, asked_settings)
-        if iterations is not None:  # optimisation steps -> whole epochs over F samples
+        if o.iterations is not None:  # optimisation steps -> whole epochs over F samples
             off = apply_overrides(off, {"epochs": max(1, math.ceil(
-                iterations * off.batch_size / off.n_samples))})
+                o.iterations * off.batch_size / off.n_samples))})
         total, trainer = off.epochs, partial(train_pcnbv, off)
         # optimiser updates: a last partial batch is dropped (offline.train_epoch)
         target = off.epochs * (off.n_samples // min(off.batch_size, off.n_samples))
@@ -115,31 +104,32 @@ def train_method(method: str, scenario: Scenario, out_dir: Path, *, fold: int = 
         net_precision = off.network.precision
     if net_precision == "bf16" and not bf16_is_fast(pick_device()):
         log.warning("bf16 on this %s is emulated, the same arithmetic about ten times "
-                    "slower: train with --precision auto (fp32 here)", pick_device().type)
+                    "slower: train with precision auto (fp32 here)", pick_device().type)
     asked = (method, trained_label, sorted(plant_label(p) for p in train_plants))
-    if resume and (finished := _weights_only_run(Path(out_dir), asked, target)):
-        return _summary(method, scenario, run_fold, preset, train_plants, finished, t0)
+    if o.resume and (finished := _weights_only_run(Path(out_dir), asked, target)):
+        return _summary(method, scenario, run_fold, o.preset, train_plants, finished, t0)
     # everything that can refuse the run, before the directory is touched
-    prepare_run_dir(Path(out_dir), resume, overwrite, scenario.n_candidates)
+    prepare_run_dir(Path(out_dir), o.resume, o.overwrite, scenario.n_candidates)
     job = train_job(method, scenario, run_fold, train_plants, trained_label)
-    if resume:  # the same run, or its provenance would be rewritten
+    if o.resume:  # the same run, or its provenance would be rewritten
         check_resumed_job(Path(out_dir) / CHECKPOINT_NAME, job)
-    factory = CycleFactory(scenario, train_plants, dataset=dataset, units=units,
-                           label=cycle_label, sensor=sensor)
+    factory = CycleFactory(scenario, train_plants, dataset=o.dataset, units=o.units,
+                           label=cycle_label, sensor=o.sensor)
     factory.check_plants()
-    with RunDirectory(out_dir, "train", job, RUN_OUTPUTS, overwrite=overwrite and not resume,
-                      resume=resume, adopt=partial(_recorded_job, job)):
+    with RunDirectory(out_dir, "train", job, RUN_OUTPUTS,
+                      overwrite=o.overwrite and not o.resume,
+                      resume=o.resume, adopt=partial(_recorded_job, job)):
         record = provenance(scenario, run_fold, train_plants, init,
-                            resumed=Path(out_dir) / CHECKPOINT_NAME if resume else None)
-        where = f"fold {fold}" if run_fold else f"{len(train_plants)} chosen plants"
+                            resumed=Path(out_dir) / CHECKPOINT_NAME if o.resume else None)
+        where = f"fold {o.fold}" if run_fold else f"{len(train_plants)} chosen plants"
         with progress_bar(f"training {method} on {scenario.name} {where}", total) as bar:
             def progress(row: dict) -> None:  # one unit: an iteration, or an epoch
                 if method == "sslnbv" or row.get("epoch") is not None:
                     bar()
 
-            path = trainer(factory, out_dir, seed, init_checkpoint=init, resume=resume,
+            path = trainer(factory, out_dir, o.seed, init_checkpoint=init, resume=o.resume,
                            progress=progress, provenance=record)
-    return _summary(method, scenario, run_fold, preset, train_plants, path, t0)
+    return _summary(method, scenario, run_fold, o.preset, train_plants, path, t0)
 
 
 def _init_network(cfg: C, init: Path | None, asked: dict) -> C:

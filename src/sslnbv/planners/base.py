@@ -144,7 +144,7 @@ class PlannerSpec(Spec):
     planner's network: a path, a shipped network's name, or a pattern with ``{fold}``
     for one network per fold), with the options of its choice."""
 
-    name: str = option(flag="planner", record="key", choices=planner_names)
+    name: str = option(flag="planner", choices=planner_names)
     """A registered planner (sslnbv.planners, or another package's entry point); NAME@CKPT
     also gives its checkpoint."""
     checkpoint: str | Path | None = option(None, record="summary")

@@ -148,6 +148,7 @@ def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int,
     keep = (f"snapshot_at={','.join(map(str, snapshots))}",) if snapshots else ()
     resume = not b.redo and (Path(out_dir) / CHECKPOINT_NAME).is_file()  # a rerun: go on
     return train_method(method, scenario, out_dir, fold=fold, preset=b.preset, seed=seed,
+                        overwrite=not resume,
                         dataset=dataset, init=init, resume=resume,
                         settings=keep + ((f"label={label}",) if label else ()),
                         iterations=b.iterations if method == "sslnbv" else None,

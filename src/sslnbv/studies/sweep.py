@@ -46,8 +46,8 @@ from sslnbv.evaluation.crossval import (
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.metrics import get_label
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME
-from sslnbv.learning.config import apply_overrides
-from sslnbv.learning.train import METHODS, train_method
+from sslnbv.learning.config import METHODS, apply_overrides
+from sslnbv.learning.train import train_method
 from sslnbv.planners.base import PlannerSpec, check_planner
 from sslnbv.ray_support import Execution
 from sslnbv.world.scenarios import Scenario, get_scenario
@@ -192,7 +192,8 @@ def train_point(p: Point, spec: SweepSpec, world: Scenario, run_dir: Path, fold:
                         label=p.label if p.method == "sslnbv" else None,
                         iterations=spec.iterations if p.method == "sslnbv" else None,
                         samples=spec.samples if p.method == "pcnbv" else None,
-                        resume=(run_dir / CHECKPOINT_NAME).is_file())
+                        resume=(run_dir / CHECKPOINT_NAME).is_file(),
+                        overwrite=not (run_dir / CHECKPOINT_NAME).is_file())
 
 
 def write_table(out: Path, points: list[Point], baseline: str) -> Path:
