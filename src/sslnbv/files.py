@@ -3,11 +3,14 @@ one process at a time (any layer may use this module)."""
 
 from __future__ import annotations
 
+import datetime
+import errno
 import fcntl
 import json
 import os
 import shutil
 import time
+import traceback
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -260,3 +263,41 @@ def named_os_error(path: str | Path) -> Iterator[None]:
         if err.filename is None and err.errno is not None:
             raise type(err)(err.errno, err.strerror or str(err), str(path)) from err
         raise
+
+
+OS_ERROR_HINTS = {
+    errno.ENOSPC: "the disk is full: free some space or write elsewhere",
+    errno.EDQUOT: "the disk quota is full: free some space or write elsewhere",
+    errno.EROFS: "the file system is read-only: write elsewhere",
+    errno.EACCES: "permission denied: write where you may, or fix the permissions",
+    errno.EPERM: "permission denied: write where you may, or fix the permissions",
+    errno.EEXIST: "a file stands where a folder is needed: choose another path",
+    errno.ENOTDIR: "a file stands where a folder is needed: choose another path",
+    errno.EISDIR: "this is a folder, a file is needed: give a file name",
+    errno.ENOENT: "no such file or folder: check the path",
+}
+
+
+def describe_error(err: BaseException) -> str:
+    """The one line a user reads for ``err``."""
+    if isinstance(err, OSError) and err.errno is not None and err.strerror:
+        hint = OS_ERROR_HINTS.get(err.errno, err.strerror)
+        if err.filename is None:  # the writers name their file (files.named_os_error)
+            return f"{err.strerror} ({hint})"
+        return f"{err.filename}: {err.strerror} ({hint})"
+    text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+    return next((line for line in text.splitlines() if line.strip()), type(err).__name__)
+
+
+def log_traceback(what: str) -> str:
+    """Append ``what`` and the current traceback to the error log (:func:`error_log_path`);
+    the log's path, or '' where it is unwritable."""
+    path = error_log_path()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a") as fh:
+            fh.write(f"--- {datetime.datetime.now().isoformat()} {what}\n")
+            fh.write(traceback.format_exc())
+    except OSError:
+        return ""
+    return str(path)

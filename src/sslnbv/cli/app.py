@@ -7,8 +7,6 @@ traceback goes to :func:`sslnbv.files.error_log_path`, and ``--debug`` shows it.
 
 from __future__ import annotations
 
-import datetime
-import errno
 import functools
 import json
 import sys
@@ -18,6 +16,9 @@ from typing import Any
 
 import typer
 import typer.core
+
+from sslnbv.files import describe_error, log_traceback
+from sslnbv.progress import console
 
 try:  # Typer vendors Click in its recent releases; older ones use Click itself
     from typer._click import exceptions as click_errors
@@ -49,19 +50,6 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, cls=OneLineErrors,
 USER_ERRORS = (ValueError, KeyError, OSError)
 _OPTIONS = {"debug": False}
 
-OS_ERROR_HINTS = {
-    errno.ENOSPC: "the disk is full: free some space or write elsewhere",
-    errno.EDQUOT: "the disk quota is full: free some space or write elsewhere",
-    errno.EROFS: "the file system is read-only: write elsewhere",
-    errno.EACCES: "permission denied: write where you may, or fix the permissions",
-    errno.EPERM: "permission denied: write where you may, or fix the permissions",
-    errno.EEXIST: "a file stands where a folder is needed: choose another path",
-    errno.ENOTDIR: "a file stands where a folder is needed: choose another path",
-    errno.EISDIR: "this is a folder, a file is needed: give a file name",
-    errno.ENOENT: "no such file or folder: check the path",
-}
-
-
 @app.callback()
 def _global_options(
     debug: bool = typer.Option(False, "--debug", help="Show the traceback of an error."),
@@ -69,34 +57,8 @@ def _global_options(
     _OPTIONS["debug"] = debug
 
 
-def describe_error(err: BaseException) -> str:
-    """The one line a user reads for ``err``."""
-    if isinstance(err, OSError) and err.errno is not None and err.strerror:
-        hint = OS_ERROR_HINTS.get(err.errno, err.strerror)
-        if err.filename is None:  # the writers name their file (files.named_os_error)
-            return f"{err.strerror} ({hint})"
-        return f"{err.filename}: {err.strerror} ({hint})"
-    text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
-    return next((line for line in text.splitlines() if line.strip()), type(err).__name__)
-
-
-def _log_traceback() -> str:
-    """Append the current traceback to the error log; the log's path, or '' if unwritable."""
-    from sslnbv.files import error_log_path
-
-    path = error_log_path()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "a") as fh:
-            fh.write(f"--- {datetime.datetime.now().isoformat()} {' '.join(sys.argv)}\n")
-            fh.write(traceback.format_exc())
-    except OSError:
-        return ""
-    return str(path)
-
-
 def _fail(err: BaseException, code: int) -> typer.Exit:
-    log = _log_traceback()
+    log = log_traceback(' '.join(sys.argv))
     if _OPTIONS["debug"]:
         traceback.print_exc()
     line = describe_error(err)
@@ -137,3 +99,11 @@ def command(fn: Callable[..., Any]) -> Callable[..., Any]:
 def emit_json(obj: Any) -> None:
     """The one JSON object of ``--json`` on stdout."""
     sys.stdout.write(json.dumps(obj) + "\n")
+
+
+def output(obj: Any, json_out: bool, *lines: Any) -> None:
+    """``obj`` as the JSON object of ``--json``, else ``lines`` for a reader."""
+    if json_out:
+        return emit_json(obj)
+    for line in lines:
+        console.print(line)

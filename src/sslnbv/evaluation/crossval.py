@@ -58,6 +58,7 @@ def run_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: Path
     the other result directories). ``progress()`` is called after each cycle (default:
     a progress bar). Cycles are kept as they finish (:mod:`~sslnbv.evaluation.journal`):
     a rerun into ``out_dir`` runs only the ones missing."""
+    others = load_summaries(compare or [])  # a missing one fails before any work
     job = prepare_evaluation(scenario, planner, out_dir, config)
     try:
         run_jobs([job], config, f"{job.planner.name} on {scenario.name}", progress)
@@ -68,7 +69,7 @@ def run_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: Path
     if compare:
         from sslnbv.evaluation.figures import plot_recon_curves
 
-        plot_recon_curves([summary, *load_summaries(compare)], Path(out_dir) / "compare.png")
+        plot_recon_curves([summary, *others], Path(out_dir) / "compare.png")
     return summary
 
 

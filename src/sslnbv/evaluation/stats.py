@@ -121,3 +121,9 @@ def summarize(recon: np.ndarray, plan_times_s: np.ndarray) -> dict:
         "plan_time_s_std": float(np.std(plan_times_s, ddof=1)) if len(plan_times_s) > 1
         else 0.0,
     }
+
+
+def summary_line(summary: dict) -> str:
+    """Views to 0.8 and 0.9 and the final R of ``summary.json``, in one line."""
+    return (f"views to 0.8 = {views_to_text(summary, 0.8)}, to 0.9 = "
+            f"{views_to_text(summary, 0.9)}, final R = {summary['final_recon_ratio']:.3f}")

@@ -78,3 +78,11 @@ def export_network(run_checkpoint: str | Path, name: str, card: dict[str, Any],
         raise ValueError(f"the card of {name} lacks {missing}: pass them in card")
     (Path(out_dir) / f"{name}.json").write_text(json.dumps(full, indent=1) + "\n")
     return path
+
+
+def model_row(card: dict[str, Any]) -> tuple[str, ...]:
+    """A model card as a row of ``sslnbv models``: name, label, updates, test plants, AUC."""
+    swa = card.get("averaged_from")
+    return (card["name"], card["label"], str(card["iterations"]) + (
+            f" SWA {min(swa)}-{max(swa)}" if swa else ""), ",".join(card["test_plants"]),
+            f"{card['test_result']['auc']:.3f}")
