@@ -179,7 +179,7 @@ def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
                     plants=tuple(toy_objs), folds=((toy_objs[1],), (toy_objs[0],)))
     with pytest.raises(ValueError, match="rw has folds 1-2"):
         run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, folds=(3,))
-    with pytest.raises(ValueError, match="--init .* is a pcnbv network, not sslnbv"):
+    with pytest.raises(ValueError, match="init .* is a pcnbv network, not sslnbv"):
         run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=init["pcnbv"])
     # the second fold (test plant toy_objs[0], which init never saw) instead of the first
     report = run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=init["sslnbv"],

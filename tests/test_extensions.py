@@ -118,7 +118,7 @@ def test_train_set_reaches_any_config_field_and_the_checkpoint(tmp_path):
 @pytest.mark.parametrize("setting, message", [
     ("rhoo=0.9", "SSLConfig has no field 'rhoo'; valid: network, label"),
     ("network.kn=3", "NetworkConfig has no field 'kn'; valid: n_points, knn"),
-    ("rho=fast", "--set rho=fast: not a float"),
+    ("rho=fast", "setting rho=fast: not a float"),
     ("rho", "expected KEY=VALUE"),
 ])
 def test_a_bad_setting_gives_one_clear_error(tmp_path, setting, message):

@@ -74,7 +74,7 @@ def test_a_second_train_into_a_held_run_dir_exits_2_naming_the_owner(tmp_path):
 def test_train_refuses_a_run_dir_unless_resume_or_overwrite(run_copy):
     before = (run_copy / "checkpoint.pt").read_bytes()
     code, out = invoke(*TRAIN, "--out", run_copy)
-    assert_one_line_error(code, out, "already holds a run", "--resume", "--overwrite")
+    assert_one_line_error(code, out, "already holds a run", "resume it", "overwrite it")
     assert (run_copy / "checkpoint.pt").read_bytes() == before
     code, out = invoke(*TRAIN, "--out", run_copy, "--resume", "--overwrite")
     assert_one_line_error(code, out, "choose one")

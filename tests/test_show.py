@@ -82,7 +82,7 @@ def test_rerun_records_the_cycle(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (("--views", "0"), "--views must be between 1 and 33"),
-    (("--checkpoint", "x.pt"), "takes no --checkpoint"),
+    (("--checkpoint", "x.pt"), "takes no checkpoint"),
     (("--planner", "nope"), "unknown planner"),
 ])
 def test_show_bad_input_gives_one_clear_error(tmp_path, args, message):

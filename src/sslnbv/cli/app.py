@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import json
+import re
 import sys
 import traceback
 from collections.abc import Callable
@@ -70,13 +71,17 @@ def _fail(err: BaseException, code: int) -> typer.Exit:
 
 
 def _in_flag_terms(err: BaseException, params: dict[str, Any]) -> BaseException:
-    """A library error that opens with one of the command's parameters (``views 33 out
-    of range``) as the user typed it (``--views 33 out of range``)."""
-    text = describe_error(err)
+    """A library error in the flags the user typed: a parameter of the command that opens
+    it (``views 33 out of range`` -> ``--views 33 ...``), or one with an underscore
+    anywhere (``allow_seen_plants`` -> ``--allow-seen-plants``)."""
+    text = original = describe_error(err)
     for name in params:
+        flag = "--" + name.replace("_", "-")
         if text.startswith(f"{name} "):
-            return ValueError(f"--{name.replace('_', '-')} {text[len(name) + 1:]}")
-    return err
+            text = f"{flag} {text[len(name) + 1:]}"
+        if "_" in name:
+            text = re.sub(rf"(?<![\w-]){name}(?!\w)", flag, text)
+    return err if text == original else ValueError(text)
 
 
 def command(fn: Callable[..., Any]) -> Callable[..., Any]:

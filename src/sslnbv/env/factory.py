@@ -165,7 +165,7 @@ class CycleFactory:
         return (f"plant {plant!r} yields no points in any of the {n_views} views of {where}: "
                 f"{size}the workspace {_dims(hi - lo)} m, from ({_dims(lo, ', ')}) to "
                 f"({_dims(hi, ', ')}); "
-                f"check --units (m or mm), the plant's placement and the camera")
+                f"check units (m or mm), the plant's placement and the camera")
 
 
 OVERSIZE = 3.0
@@ -185,7 +185,7 @@ def _dims(v: np.ndarray, sep: str = " x ") -> str:
 def dataset_placements(root: Path, plant: str) -> list[str]:
     """The placement directories a dataset holds for ``plant``."""
     if not Path(root).is_dir():
-        raise FileNotFoundError(f"dataset folder {root} does not exist: check --dataset, or "
+        raise FileNotFoundError(f"dataset folder {root} does not exist: check the dataset path, or "
                                 f"write one with `sslnbv collect`")
     d = Path(root) / plant_label(plant)
     found = sorted(p.name for p in d.iterdir() if p.is_dir()) if d.is_dir() else []

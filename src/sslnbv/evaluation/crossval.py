@@ -229,7 +229,7 @@ def check_unseen(checkpoint: Path, test_plants: tuple[str, ...]) -> None:
     if overlap:
         raise ValueError(f"{checkpoint} was trained on {', '.join(overlap)}, a test plant "
                          f"here: evaluate it on plants it never saw, or pass "
-                         f"--allow-seen-plants for a deliberate check")
+                         f"allow_seen_plants for a deliberate check")
 
 
 def load_summaries(dirs: list[Path]) -> list[dict]:

@@ -142,7 +142,7 @@ def start_episode(factory: CycleFactory, episode: Episode,
     if cycle.ground_truth is None:
         raise ValueError(f"{episode.plant}: the sensor gives no ground truth, so R cannot be "
                          "measured; give the driver a ground_truth() method, use a scenario "
-                         "that merges all views (--scenario rw), or record a dataset")
+                         "that merges all views (the rw scenario), or record a dataset")
     planner.reset(cycle, planner_rng)
     return cycle, cycle.reset(planner.start_view(episode.start_view))
 

@@ -48,7 +48,7 @@ class RayBackend:
 
     def run(self, batches: list[EpisodeBatch], done: Done) -> None:
         if any(b.factory.sensor is not None for b in batches):
-            raise ValueError("a robot sensor runs in one process: use --backend local")
+            raise ValueError("a robot sensor runs in one process: use the local backend")
         ray = init_ray(self.address)
         task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_episode_task)
         owner: dict[Any, int] = {}

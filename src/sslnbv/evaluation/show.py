@@ -93,7 +93,7 @@ def show_cycle(scenario: Scenario, plant: str, planner: str, out_dir: Path, *,
         rerun_module()  # fail before any work
     scenario = _with_views(scenario, views)
     if seed < 0:
-        raise ValueError(f"--seed must be at least 0, got {seed}")
+        raise ValueError(f"seed must be at least 0, got {seed}")
     chosen = _planner(planner, checkpoint)
     factory = CycleFactory(scenario, (plant,), units=units)
     factory.check_plants()
@@ -113,7 +113,7 @@ def _with_views(scenario: Scenario, views: int | None) -> Scenario:
     if views is None:
         return scenario
     if not 1 <= views <= scenario.n_candidates:
-        raise ValueError(f"--views must be between 1 and {scenario.n_candidates} (the "
+        raise ValueError(f"views must be between 1 and {scenario.n_candidates} (the "
                          f"scenario's candidates), got {views}")
     return replace(scenario, n_views=views)
 
@@ -123,7 +123,7 @@ def _planner(name: str, checkpoint: Path | None) -> Planner:
     try:
         return make_planner(name, **kwargs)
     except TypeError:
-        raise ValueError(f"planner {name!r} takes no --checkpoint") from None
+        raise ValueError(f"planner {name!r} takes no checkpoint") from None
 
 
 def record_cycle(factory: CycleFactory, episode: Episode, planner: Planner) -> ShownCycle:
@@ -422,7 +422,7 @@ def rerun_module() -> Any:
     try:
         import rerun
     except ImportError:
-        raise ValueError(f"--rerun needs the rerun-sdk package: {RERUN_HINT}") from None
+        raise ValueError(f"rerun needs the rerun-sdk package: {RERUN_HINT}") from None
     return rerun
 
 

@@ -366,13 +366,13 @@ def parse_settings(cls: type, settings: Sequence[str]) -> dict[str, Any]:
     for setting in settings:
         key, sep, text = setting.partition("=")
         if not sep:
-            raise ValueError(f"--set {setting!r}: expected KEY=VALUE, e.g. --set rho=0.9")
+            raise ValueError(f"setting {setting!r}: expected KEY=VALUE, e.g. rho=0.9")
         *path, name = key.strip().split(".")
         target, owner = overrides, cls
         for part in path:
             owner = _field_type(owner, part, key)
             if not dataclasses.is_dataclass(owner):
-                raise ValueError(f"--set {key}: {part} is not a nested config")
+                raise ValueError(f"setting {key}: {part} is not a nested config")
             target = target.setdefault(part, {})
         target[name] = _parse_value(_field_type(owner, name, key), text.strip(), key)
     return overrides
@@ -382,7 +382,7 @@ def _field_type(cls: type, name: str, key: str) -> Any:
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     if name not in names:
-        raise ValueError(f"--set {key}: {cls.__name__} has no field {name!r}; valid: "
+        raise ValueError(f"setting {key}: {cls.__name__} has no field {name!r}; valid: "
                          f"{', '.join(names)}")
     return hints[name]
 
@@ -399,8 +399,8 @@ def _parse_value(kind: Any, text: str, key: str) -> Any:
         if kind in (int, float, str):
             return kind(text)
     except (KeyError, ValueError):
-        raise ValueError(f"--set {key}={text}: not a {_type_name(kind)}") from None
-    raise ValueError(f"--set {key}: a {_type_name(kind)} cannot be set from the command line")
+        raise ValueError(f"setting {key}={text}: not a {_type_name(kind)}") from None
+    raise ValueError(f"setting {key}: a {_type_name(kind)} cannot be set from the command line")
 
 
 def _type_name(kind: Any) -> str:

@@ -198,7 +198,7 @@ def _weights_only_run(out_dir: Path, asked: tuple, target: int) -> Path | None:
     if ckpt["iteration"] < target:
         raise ValueError(f"{path} holds a network's weights only (no optimiser or replay "
                          f"buffer), trained {ckpt['iteration']} of the {target} updates "
-                         f"asked for: it cannot be resumed; train on from it with --init")
+                         f"asked for: it cannot be resumed; train on from it with init")
     return path
 
 
@@ -301,17 +301,17 @@ def prepare_run_dir(out_dir: Path, resume: bool, overwrite: bool, n_candidates: 
     if resume:
         ckpt = load_checkpoint(out_dir / CHECKPOINT_NAME)
         if ckpt["extra"].get("actors"):
-            raise ValueError(f"{out_dir / CHECKPOINT_NAME} was trained with --actors, whose "
+            raise ValueError(f"{out_dir / CHECKPOINT_NAME} was trained with actors, whose "
                              f"robots' cycles in progress are not checkpointed: it cannot "
-                             f"be resumed; start a new run (or --init from it)")
+                             f"be resumed; start a new run (or init from it)")
         m = int(ckpt["n_candidates"])
         if m != n_candidates:
             raise ValueError(f"{out_dir / CHECKPOINT_NAME} was trained on {m} candidate views, "
                              f"this scenario has {n_candidates}: resume with the run's "
-                             f"scenario and --views-file, or start a new run")
+                             f"scenario and views file, or start a new run")
     elif held and not overwrite:
-        raise FileExistsError(f"--out {out_dir} already holds a run "
-                              f"({', '.join(p.name for p in held)}): pass --resume to continue "
-                              f"it, --overwrite to replace it, or choose another --out")
+        raise FileExistsError(f"{out_dir} already holds a run "
+                              f"({', '.join(p.name for p in held)}): resume it, overwrite it, "
+                              f"or choose another directory")
     # an overwritten run is set aside by the RunDirectory once the new one starts, and
     # removed only when it has finished

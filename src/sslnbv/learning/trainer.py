@@ -61,7 +61,7 @@ def optimisation_step(net: PCNBVNet, optimizer: torch.optim.Optimizer,
             raise FloatingPointError(
                 f"training diverged: the loss is {float(loss.detach())}; the last checkpoint holds "
                 "the network before it: resume from it with a lower learning rate "
-                "(--set lr=...)")
+                "(the setting lr=...)")
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

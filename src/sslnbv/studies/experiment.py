@@ -253,8 +253,8 @@ def _check_start(method: str, ckpt: Path) -> None:
 
     trained = checkpoint_meta(ckpt).method  # a clear error where there is none
     if trained != method:
-        option = "--init" if method == "sslnbv" else "--init-pcnbv"
-        other = "--init-pcnbv" if method == "sslnbv" else "--init"
+        option = "init" if method == "sslnbv" else "init_pcnbv"
+        other = "init_pcnbv" if method == "sslnbv" else "init"
         raise ValueError(f"{option} {ckpt} is a {trained} network, not {method}: give it "
                          f"as {other}, or leave {option} out to train {method} first")
 

@@ -66,7 +66,7 @@ def read_dataset_meta(root: Path) -> dict:
     """``dataset.json`` of a dataset, or {} for a foreign dataset without one."""
     path = Path(root) / "dataset.json"
     if not Path(root).is_dir():
-        raise FileNotFoundError(f"dataset folder {root} does not exist: check --dataset, or "
+        raise FileNotFoundError(f"dataset folder {root} does not exist: check the dataset path, or "
                                 f"write one with `sslnbv collect`")
     if not (Path(root) / "views.json").is_file():
         raise FileNotFoundError(f"{root} is not a dataset: views.json is missing")

@@ -173,7 +173,7 @@ def load_sensor(spec: str, scenario: Scenario) -> Sensor:
     importable module) or ``path/to/file.py:factory``."""
     module_name, sep, attr = spec.rpartition(":")
     if not sep or not module_name or not attr:
-        raise ValueError(f"--sensor {spec!r}: expected module:factory or file.py:factory")
+        raise ValueError(f"sensor {spec!r}: expected module:factory or file.py:factory")
     try:
         module = _import_user_module(module_name)
     except (OSError, ValueError):
@@ -182,13 +182,13 @@ def load_sensor(spec: str, scenario: Scenario) -> Sensor:
         raise driver_error(spec, f"loading {module_name}", err) from err
     factory = getattr(module, attr, None)
     if not callable(factory):
-        raise ValueError(f"--sensor {spec!r}: {module_name} has no function {attr!r}")
+        raise ValueError(f"sensor {spec!r}: {module_name} has no function {attr!r}")
     try:
         driver = factory(scenario)
     except Exception as err:  # noqa: BLE001
         raise driver_error(spec, f"{attr}(scenario)", err) from err
     if not isinstance(driver, Sensor):
-        raise ValueError(f"--sensor {spec!r}: {attr}() returned {type(driver).__name__}, "
+        raise ValueError(f"sensor {spec!r}: {attr}() returned {type(driver).__name__}, "
                          "which lacks move_to(pose) and capture()")
     try:
         driver.plugin = spec  # type: ignore[attr-defined]  # named in its errors
@@ -201,7 +201,7 @@ def _import_user_module(name: str) -> Any:
     if name.endswith(".py"):
         path = Path(name)
         if not path.is_file():
-            raise FileNotFoundError(f"--sensor: no such file {path}")
+            raise FileNotFoundError(f"sensor: no such file {path}")
         spec = importlib.util.spec_from_file_location(path.stem, path)
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)
@@ -210,5 +210,5 @@ def _import_user_module(name: str) -> Any:
     try:
         return importlib.import_module(name)
     except ModuleNotFoundError as err:
-        raise ValueError(f"--sensor: cannot import {name!r} ({err}); give a file path "
+        raise ValueError(f"sensor: cannot import {name!r} ({err}); give a file path "
                          "(my_robot.py:factory) or put the module on PYTHONPATH") from None
