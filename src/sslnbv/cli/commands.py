@@ -177,7 +177,8 @@ def ranking(world: WorldSpec, seed: int = SEED, json_out: bool = JSON,
 
 
 @command
-@with_specs(world=WorldSpec, job=TrainSpec, actors=ActorConfig, defaults={"actors": 0})
+@with_specs(world=WorldSpec, job=TrainSpec, actors=ActorConfig, defaults={"actors": 0},
+            hide=("workers",))
 def train(world: WorldSpec, job: TrainSpec, actors: ActorConfig, json_out: bool = JSON,
           out: Path = typer.Option(..., help="Run directory: checkpoint.pt, metrics.csv.")
           ) -> None:
