@@ -203,8 +203,14 @@ def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
               f"added to the cloud (the `{checkpoint_label(cfg.network)}` IG label). Its AUC "
               f"on the same {cfg.finetune_eval_cycles} scans of the test pepper, never "
               f"trained on: " + ", ".join(f"{r:.3f} ± {h:.3f} after {i}" for i, r, h in curve)
-              + " iterations (95 % CI; a short run: differences inside the bars are noise, "
-              "the paper fine-tunes for 12,400 iterations).", "",
+              + " iterations (95 % CI).", "",
+              f"**Which is which.** This is a live run of {cfg.finetune_iterations} motions, "
+              f"scored on {cfg.finetune_eval_cycles} scans, so that it fits in the demo: "
+              "differences inside the bars are noise. The measured learning curve of the "
+              "longer runs (1,000-5,000 motions, 50 paired scans per point, with the "
+              "command that made it) is in the project's S2 report, docs/results/s2.md, "
+              "section \"Beyond the paper: the `log_count` network on S2\"; the paper "
+              "fine-tunes for 12,400 motions.", "",
               "## One scan, step by step", ""]
     lines += [f"![{Path(p).stem}]({p})" for p in pictures]
     lines += ["", "## Going further", "",
