@@ -363,3 +363,22 @@ def test_12_a_full_disk_names_the_file_being_written(tmp_path, monkeypatch):
     code, out = invoke(*EVAL, "--planner", "random", "--reps", "1", "--out", out_dir)
     last = out.strip().splitlines()[-1]
     assert code == 2 and str(out_dir / "records.jsonl") in last and "disk is full" in last, out
+
+
+# -- 9. a sweep spec is checked before any work, the file, key and value named ----------------
+@pytest.mark.parametrize("text, needles", [
+    ("method = []", ("method = []", "at least one value")),
+    ('method = ["random"]\nreps = "ten"', ('reps = "ten"', "whole number")),
+    ('method = ["random"]\nseed = []', ("seed = []", "at least one value")),
+    ('method = ["random"]\nreps = 0', ("reps = 0", "at least 1")),
+    ('method = ["sslnbv"]\niterations = -5', ("iterations = -5", "at least 1")),
+    ('method = ["random"\nreps = 2', ("not a valid TOML file",)),
+    ('method = ["random"]\npreset = ["huge"]', ("unknown preset 'huge'",)),
+    ('method = ["random"]\nscenario = ["s9"]', ("unknown scenario",)),
+])
+def test_9_a_bad_sweep_spec_names_the_file_the_key_and_the_value(text, needles, tmp_path):
+    spec = tmp_path / "grid.toml"
+    spec.write_text(text + "\n")
+    code, out = invoke("sweep", spec, "--out", tmp_path / "sw")
+    assert_one_line_error(code, out, str(spec), *needles)
+    assert not (tmp_path / "sw").exists()

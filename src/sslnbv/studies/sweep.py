@@ -92,25 +92,79 @@ def read_spec(path: Path) -> SweepSpec:
     Raises
     ------
     ValueError
-        On an unknown key, planner or label, or a baseline not among the methods.
+        Naming the file, the key and the value: a file that is not TOML, an unknown key,
+        a value of the wrong type or out of range, an empty axis, an unknown planner,
+        scenario, preset or label, or a baseline not among the methods.
     """
     with open(path, "rb") as fh:
-        data = tomllib.load(fh)
+        try:
+            data = tomllib.load(fh)
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            raise ValueError(f"{path}: not a valid TOML file ({err})") from None
     if "method" not in data:
         raise ValueError(f"{path}: a sweep needs `method = [...]`, the planners to run")
     for axis in AXES:  # a single value is a one-value axis
         if axis in data and not isinstance(data[axis], list):
             data[axis] = [data[axis]]
-    spec = apply_overrides(SweepSpec(method=()), data)
-    spec = replace(spec, baseline=spec.baseline or spec.method[0])
-    for method in spec.method:
-        check_planner(method)
-    for label in spec.label:
-        get_label(label)
+    try:
+        _check_values(data)
+        spec = apply_overrides(SweepSpec(method=()), data)
+        spec = replace(spec, baseline=spec.baseline or spec.method[0])
+        for method in spec.method:
+            check_planner(method)
+        for label in spec.label:
+            get_label(label)
+        for name in spec.scenario:
+            get_scenario(name)
+    except (ValueError, KeyError) as err:
+        text = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+        raise ValueError(f"{path}: {text}") from None
     if spec.baseline not in spec.method:
-        raise ValueError(f"baseline {spec.baseline!r} is not one of the methods "
+        raise ValueError(f"{path}: baseline {spec.baseline!r} is not one of the methods "
                          f"{', '.join(spec.method)}")
     return spec
+
+
+_TEXT_AXES = ("method", "scenario", "label", "preset")
+_COUNTS = {"reps": 1, "iterations": 1, "samples": 1}
+"""Keys holding one whole number, and its least value."""
+
+
+def _check_values(data: dict[str, Any]) -> None:
+    """Raise ValueError naming the first key of a spec whose value has the wrong type or
+    range (``key = value: why``)."""
+    from sslnbv.learning.config import PRESETS
+
+    def bad(key: str, why: str) -> ValueError:
+        return ValueError(f"{key} = {json.dumps(data[key])}: {why}")
+
+    def whole(v: Any, low: int) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and v >= low
+
+    for key in (*_TEXT_AXES, "seed"):
+        if key in data and not data[key]:
+            raise bad(key, "an axis needs at least one value")
+    for key in _TEXT_AXES:
+        if key in data and not all(isinstance(v, str) and v for v in data[key]):
+            raise bad(key, "expected names (text), e.g. [\"random\", \"sslnbv\"]")
+    for preset in data.get("preset", ()):
+        if preset not in PRESETS["ssl"]:
+            raise bad("preset", f"unknown preset {preset!r}; choose from "
+                                f"{', '.join(PRESETS['ssl'])}")
+    if "seed" in data and not all(whole(v, 0) for v in data["seed"]):
+        raise bad("seed", "expected whole numbers of at least 0, e.g. [0, 1, 2]")
+    if "baseline" in data and not isinstance(data["baseline"], str):
+        raise bad("baseline", "expected the name of one of the methods")
+    for key, low in _COUNTS.items():
+        if key in data and not whole(data[key], low):
+            raise bad(key, f"expected a whole number of at least {low}")
+    if "folds" in data and not (isinstance(data["folds"], list) and data["folds"]
+                                and all(whole(v, 1) for v in data["folds"])):
+        raise bad("folds", "expected a list of fold numbers (1, 2, ...), e.g. [1, 2]")
+    if "camera_px" in data and not (isinstance(data["camera_px"], list)
+                                    and len(data["camera_px"]) == 2
+                                    and all(whole(v, 1) for v in data["camera_px"])):
+        raise bad("camera_px", "expected [width, height] in pixels, e.g. [160, 120]")
 
 
 @dataclass(frozen=True)
