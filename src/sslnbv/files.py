@@ -181,7 +181,8 @@ class RunDirectory:
         if previous is None:
             what = f"a {self.kind} run of unrecorded job ({names})"
         else:
-            what = f"another {previous.get('command', self.kind)} job ({_difference(previous, self.job)})"
+            command = previous.get("command", self.kind)
+            what = f"another {command} job ({_difference(previous, self.job)})"
         return (f"{self.path} holds {what}: choose another folder, or replace it with "
                 f"overwrite")
 

@@ -34,6 +34,7 @@ from scipy.spatial import cKDTree
 from sslnbv.env.cycle import CycleState
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import Episode, plan_episodes, start_episode
+from sslnbv.files import atomic_write_text, held_directory
 from sslnbv.geometry.pose import Pose
 from sslnbv.planners.base import Planner, make_planner
 from sslnbv.world.mesh import ORGANS
@@ -99,13 +100,12 @@ def show_cycle(scenario: Scenario, plant: str, planner: str, out_dir: Path, *,
     factory.check_plants()
     episode = plan_episodes(scenario, {1: (plant,)}, 1, seed)[0]
     shown = record_cycle(factory, episode, chosen)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    pictures = draw_pictures(shown, out_dir)
-    if rerun is not None:
-        log_rerun(shown, Path(rerun), scenario)
-    result = describe(shown, scenario, pictures, checkpoint, seed, rerun)
-    (out_dir / "show.json").write_text(json.dumps(result, indent=1))
+    with held_directory(out_dir):  # one process writes its pictures at a time
+        pictures = draw_pictures(shown, Path(out_dir))
+        if rerun is not None:
+            log_rerun(shown, Path(rerun), scenario)
+        result = describe(shown, scenario, pictures, checkpoint, seed, rerun)
+        atomic_write_text(Path(out_dir) / "show.json", json.dumps(result, indent=1))
     return result
 
 

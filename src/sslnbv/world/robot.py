@@ -183,8 +183,8 @@ def load_sensor(spec: str, scenario: Scenario) -> Sensor:
     if not isinstance(driver, Sensor):
         raise ValueError(f"--sensor {spec!r}: {attr}() returned {type(driver).__name__}, "
                          "which lacks move_to(pose) and capture()")
-    try:
-        driver.plugin = spec  # type: ignore[attr-defined] - named in its errors
+    try:  # named in its errors
+        setattr(driver, "plugin", spec)  # noqa: B010 - the Sensor protocol has no plugin
     except AttributeError:
         pass
     return driver
