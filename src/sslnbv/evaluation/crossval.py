@@ -192,10 +192,14 @@ def prepare_evaluation(scenario: Scenario, planner: str, out_dir: Path,
     episodes = plan_episodes(scenario, sets, config.reps, config.seed, config.dataset)
     key = _job_key(scenario, planner, config, label)
     run_dir = hold_results(Path(out_dir), key, config.overwrite)
-    journal_path = Path(out_dir) / JOURNAL_NAME
-    if config.redo and journal_path.is_file():
-        journal_path.unlink()
-    journal = Journal(Path(out_dir), key, _fold_keys(config, sets))
+    try:
+        journal_path = Path(out_dir) / JOURNAL_NAME
+        if config.redo and journal_path.is_file():
+            journal_path.unlink()
+        journal = Journal(Path(out_dir), key, _fold_keys(config, sets))
+    except BaseException:
+        run_dir.abort()
+        raise
     batches = []
     for fold in sets:
         todo = [e for e in episodes if e.fold == fold and e not in journal.done]
