@@ -43,6 +43,7 @@ nav:
       - Robot (ROS): robot.md
       - Running at scale: scale.md
       - Practical notes: practical.md
+      - Reliability: reliability.md
   - The method:
       - The paper's protocol, as implemented: protocol.md
       - Where things live: layers.md
