@@ -50,6 +50,8 @@ from sslnbv.studies.efficiency import (
     plot_efficiency,
     snapshot_iterations,
 )
+from sslnbv.studies.table1 import table1_markdown, time_table1
+from sslnbv.studies.table1 import to_json as table1_json
 from sslnbv.world.scenarios import Scenario, get_scenario
 
 BASELINES = ("random", "predefined", "voxel", "voxel-grid", "ig-oracle", "oracle")
@@ -215,6 +217,7 @@ def _s1(scenario, b, out, seed, execution, init) -> dict:
     learning_curve(out, _folds(scenario, b)[0], out / "learning_curve.png")
     return {"summaries": summaries, "training": trained,
             "cpu_timing": _cpu_timing(scenario, summaries, out, b, seed),
+            **_split_timing(scenario, b, seed, tmpl.get("sslnbv")),
             **_efficiency(scenario, b, out, seed, execution, trained, "sslnbv", "Fig. 8")}
 
 
@@ -226,6 +229,21 @@ def _cpu_timing(scenario: Scenario, summaries: list[dict], out: Path, b: Budget,
     if not torch.cuda.is_available():
         return []
     return retime(scenario, summaries, out / "timing", "cpu", min(b.reps, TIMING_REPS), seed)
+
+
+def _split_timing(scenario: Scenario, b: Budget, seed: int,
+                  checkpoint: Path | None) -> dict:
+    """Table 1 like for like (:mod:`~sslnbv.studies.table1`): IG prediction, map
+    integration and the whole decision timed apart on ``TIMING_REPS`` cycles of the
+    first fold; nothing where the budget runs no ``voxel-grid``."""
+    if "voxel-grid" not in b.baselines:
+        return {}
+    k = _folds(scenario, b)[0]
+    ckpt = Path(str(checkpoint).format(fold=k)) if checkpoint is not None else None
+    rows = time_table1(scenario, k, min(b.reps, TIMING_REPS), seed,
+                       ckpt if ckpt is not None and ckpt.is_file() else None)
+    return {"table1_split": {"fold": k, "markdown": table1_markdown(rows),
+                             "rows": table1_json(rows)}}
 
 
 def _efficiency(scenario: Scenario, b: Budget, out: Path, seed: int,
@@ -353,6 +371,16 @@ def write_report(out_dir: Path, scenario: Scenario, budget: str, sections: dict)
              *_planner_tables(summaries), "## IG-prediction time (Table 1)", "",
              *timing_markdown(summaries + sections.get("cpu_timing", []),
                               summaries[_references(summaries)[0]]["label"])]
+    if "table1_split" in sections:
+        split = sections["table1_split"]
+        lines += ["", "### Like for like: each part of a decision (s, mean ± std)", "",
+                  *split["markdown"], "",
+                  f"Fold {split['fold']}, the same states for every planner (cycles driven "
+                  "by `voxel-grid`), on the CPU. IG prediction is the paper's measure: the "
+                  "network's forward pass (with sampling P^a), Voxel-NBV's scoring of all M "
+                  "views on the map as it stands; map integration is Voxel-NBV's alone; "
+                  "the whole decision is `select` timed on its own "
+                  "(`sslnbv.studies.table1`, `scripts/table1.py`)."]
     if "efficiency" in sections:
         lines += ["", f"## Annotation efficiency ({sections['efficiency_figure']})", "",
                   "![annotation efficiency](annotation_efficiency.png)", "",
@@ -413,8 +441,9 @@ def timing_markdown(summaries: list[dict], reference: str) -> list[str]:
         lines += ["", "Voxel-NBV was not run at this budget: no Voxel / SSL-NBV ratio."]
     return lines + ["", "Measured in the evaluation's cycles. A decision: sampling P^a and "
                     "the network's forward pass for all M views (learned); integrating the "
-                    "latest view into the grid and scoring every unvisited view (Voxel-NBV; "
-                    "the paper times the scoring alone)."]
+                    "latest view into the grid and scoring every unvisited view (Voxel-NBV). "
+                    "Not the paper's measure, which times the IG prediction alone: the "
+                    "like-for-like split follows where this budget runs `voxel-grid`."]
 
 
 def retime(scenario: Scenario, summaries: list[dict], out: Path, device: str,

@@ -1,0 +1,61 @@
+"""Table 1 like for like (sslnbv.studies.table1): the parts of a decision timed apart."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import pytest
+
+from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.planners.voxel import OccupancyGrid
+from sslnbv.studies.table1 import table1_markdown, time_table1
+from sslnbv.world.scenarios import get_scenario
+
+SLOW_S = 0.6
+"""Added to every map integration: far above the rest of a tiny decision."""
+
+
+@pytest.fixture(scope="module")
+def rows():
+    """Two decisions (after one warm-up) of a tiny S1 cycle, each integration SLOW_S slower."""
+    scenario = dataclasses.replace(get_scenario("s1"), n_views=4,
+                                   camera=CameraIntrinsics(160, 120))
+    integrate = OccupancyGrid.integrate
+
+    def slow(self, *args, **kwargs):
+        time.sleep(SLOW_S)
+        return integrate(self, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(OccupancyGrid, "integrate", slow)
+        return {r.name: r for r in time_table1(
+            scenario, reps=1, voxels=("voxel-grid",), nets=("tiny",), warmup=1,
+            voxel_options={"ray_image_width_px": 16})}
+
+
+def test_the_parts_sum_to_the_whole_decision(rows):
+    t = rows["voxel-grid"].times
+    assert len(t["whole"]) == 2
+    for integ, score, choose, whole in zip(t["integration"], t["scoring_unvisited"],
+                                           t["choose"], t["whole"], strict=True):
+        assert integ >= SLOW_S  # one scan integrated per decision, no more
+        assert whole >= SLOW_S  # the whole decision integrates too
+        # measured apart, on another planner instance: the sum agrees with the whole
+        assert abs(integ + score + choose - whole) < 0.5 * SLOW_S
+
+
+def test_prediction_alone_excludes_the_map_integration(rows):
+    t = rows["voxel-grid"].times
+    assert max(t["prediction"]) < SLOW_S  # scoring all M views on the map as it stands
+    assert max(t["scoring_unvisited"]) < SLOW_S
+    net = rows["tiny"].times
+    assert "integration" not in net  # a learned planner keeps no map
+    assert all(p <= w for p, w in zip(net["prediction"], net["whole"], strict=True))
+
+
+def test_markdown_has_the_papers_column(rows):
+    lines = table1_markdown(list(rows.values()))
+    assert "the paper's measure" in lines[0]
+    assert any(line.startswith("| voxel-grid") and "| 22 ± 1.8 |" in line for line in lines)
+    assert any(line.startswith("| tiny") and "| 0.03 ± 0.0047 |" in line for line in lines)
