@@ -48,7 +48,9 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     lines = [f"Table 1, {args.scenario.upper()} fold {args.fold}, {args.reps} cycles, seed "
              f"{args.seed}, device {args.device}: seconds per decision, mean ± std", "",
-             *table1_markdown(rows, args.device), "",
+             "Wall time:", "", *table1_markdown(rows, args.device), "",
+             "CPU time of the process (the work done, whatever else shares the cores):", "",
+             *table1_markdown(rows, args.device, cpu=True), "",
              f"Machine: {info['cpu']}, {info['cores']} cores, torch {info['torch']} with "
              f"{info['torch_threads']} thread(s), numba threads {info['numba_threads']}; "
              f"1-min load average {before[0]:.2f} before, {after[0]:.2f} after."]

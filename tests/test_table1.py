@@ -59,3 +59,10 @@ def test_markdown_has_the_papers_column(rows):
     assert "the paper's measure" in lines[0]
     assert any(line.startswith("| voxel-grid") and "| 22 ± 1.8 |" in line for line in lines)
     assert any(line.startswith("| tiny") and "| 0.03 ± 0.0047 |" in line for line in lines)
+
+
+def test_cpu_time_counts_work_not_waiting(rows):
+    t = rows["voxel-grid"]
+    assert t.cpu_times.keys() == t.times.keys()
+    for wall, cpu in zip(t.times["integration"], t.cpu_times["integration"], strict=True):
+        assert cpu < wall - 0.5 * SLOW_S  # the sleep is wall time only

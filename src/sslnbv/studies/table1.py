@@ -63,9 +63,20 @@ class Timed:
     """``learned`` or ``voxel``."""
     note: str = ""
     times: dict[str, list[float]] = field(default_factory=dict)
+    """Wall time of each part, seconds per decision."""
+    cpu_times: dict[str, list[float]] = field(default_factory=dict)
+    """CPU time of the process in each part: the work done, whatever else shares the cores
+    (equal to the wall time on an idle core with one thread)."""
 
-    def add(self, part: str, seconds: float) -> None:
-        self.times.setdefault(part, []).append(seconds)
+    def add(self, part: str, start: np.ndarray, end: np.ndarray) -> None:
+        """Keep the part timed from ``start`` to ``end`` (two :func:`_clock` readings)."""
+        self.times.setdefault(part, []).append(float(end[0] - start[0]))
+        self.cpu_times.setdefault(part, []).append(float(end[1] - start[1]))
+
+
+def _clock() -> np.ndarray:
+    """(wall, process CPU) time now, seconds."""
+    return np.array([time.perf_counter(), time.process_time()])
 
 
 class _VoxelPair:
@@ -87,31 +98,30 @@ class _VoxelPair:
     def decide(self, state: CycleState, keep: bool) -> int:
         p = self.split
         assert isinstance(p, VoxelNBVPlanner)
-        t0 = time.perf_counter()
+        t0 = _clock()
         p.integrate(state)
-        t1 = time.perf_counter()
+        t1 = _clock()
         todo = unvisited(state)
         gains = np.full(len(p.ray_origins_m), np.nan)
         gains[todo] = candidate_gains(p.grid, p.ray_origins_m[todo], p.ray_directions[todo],
                                       p.cycle_config, p.backend, p.device)
-        t2 = time.perf_counter()
+        t2 = _clock()
         view = p.choose(state, gains)
-        t3 = time.perf_counter()
+        t3 = _clock()
         candidate_gains(p.grid, p.ray_origins_m, p.ray_directions, p.cycle_config, p.backend,
                         p.device)  # every candidate: the paper's "all 33 views"
-        t4 = time.perf_counter()
-        w0 = time.perf_counter()
+        t4 = _clock()
         whole_view = self.whole.select(state)
-        w1 = time.perf_counter()
+        t5 = _clock()
         if whole_view != view:
             raise RuntimeError(f"{self.name}: the two planners on the same observations "
                                f"chose {view} and {whole_view}")
         if keep:
-            self.timed.add("integration", t1 - t0)
-            self.timed.add("scoring_unvisited", t2 - t1)
-            self.timed.add("choose", t3 - t2)
-            self.timed.add("prediction", t4 - t3)
-            self.timed.add("whole", w1 - w0)
+            self.timed.add("integration", t0, t1)
+            self.timed.add("scoring_unvisited", t1, t2)
+            self.timed.add("choose", t2, t3)
+            self.timed.add("prediction", t3, t4)
+            self.timed.add("whole", t4, t5)
         return view
 
 
@@ -125,15 +135,15 @@ class _Net:
         self.rng = np.random.default_rng(0)
 
     def decide(self, state: CycleState, keep: bool) -> int:
-        t0 = time.perf_counter()
+        t0 = _clock()
         points = sample_points(state.accumulated, self.net.cfg.n_points, self.rng)
         ig = predict_ig(self.net, points, state.visited, self.device)
-        t1 = time.perf_counter()
+        t1 = _clock()
         view = argmax_unvisited(ig, state.visited)
-        t2 = time.perf_counter()
+        t2 = _clock()
         if keep:
-            self.timed.add("prediction", t1 - t0)
-            self.timed.add("whole", t2 - t0)
+            self.timed.add("prediction", t0, t1)
+            self.timed.add("whole", t0, t2)
         return view
 
 
@@ -222,22 +232,23 @@ def _fmt(x: float) -> str:
     return f"{x:.3g}" if x >= 1e-3 else f"{x:.2g}"
 
 
-def table1_markdown(rows: list[Timed], device: str = "cpu") -> list[str]:
-    """Table 1 with the paper's column beside ours: mean ± std (s) over the decisions."""
+def table1_markdown(rows: list[Timed], device: str = "cpu", cpu: bool = False) -> list[str]:
+    """Table 1 with the paper's column beside ours: mean ± std (s) over the decisions, of
+    the wall time, or with ``cpu`` of the process's CPU time."""
     paper = PAPER_TABLE1_S["gpu" if device.startswith("cuda") else "cpu"]
     lines = ["| planner | IG prediction, all M views (the paper's measure) | paper | "
              "scoring the unvisited views | map integration | whole decision | decisions |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
-        ref = paper[r.kind]
-        n = len(r.times.get("whole", []))
-        lines.append(f"| {r.name} ({r.note}) | {_cell(r.times.get('prediction'))} | "
-                     f"{ref[0]:g} ± {ref[1]:g} | {_cell(r.times.get('scoring_unvisited'))} | "
-                     f"{_cell(r.times.get('integration'))} | {_cell(r.times.get('whole'))} | "
-                     f"{n} |")
+        ref, t = paper[r.kind], r.cpu_times if cpu else r.times
+        lines.append(f"| {r.name} ({r.note}) | {_cell(t.get('prediction'))} | "
+                     f"{ref[0]:g} ± {ref[1]:g} | {_cell(t.get('scoring_unvisited'))} | "
+                     f"{_cell(t.get('integration'))} | {_cell(t.get('whole'))} | "
+                     f"{len(t.get('whole', []))} |")
     return lines
 
 
 def to_json(rows: list[Timed]) -> list[dict]:
     """The raw times, for the record."""
-    return [{"name": r.name, "kind": r.kind, "note": r.note, "times_s": r.times} for r in rows]
+    return [{"name": r.name, "kind": r.kind, "note": r.note, "times_s": r.times,
+             "cpu_times_s": r.cpu_times} for r in rows]
