@@ -45,6 +45,7 @@ nav:
       - Practical notes: practical.md
   - The method:
       - The paper's protocol, as implemented: protocol.md
+      - Deviations from the paper: deviations.md
       - Where things live: layers.md
       - File formats: dataset-format.md
       - References: references.md
