@@ -66,3 +66,18 @@ def test_cpu_time_counts_work_not_waiting(rows):
     assert t.cpu_times.keys() == t.times.keys()
     for wall, cpu in zip(t.times["integration"], t.cpu_times["integration"], strict=True):
         assert cpu < wall - 0.5 * SLOW_S  # the sleep is wall time only
+
+
+def test_the_s1_experiment_times_the_split_where_it_runs_voxel_grid(tmp_path):
+    from sslnbv.studies.experiment import BUDGETS, _split_timing
+
+    scenario = dataclasses.replace(get_scenario("s1"), n_views=3,
+                                   camera=CameraIntrinsics(160, 120))
+    missing = tmp_path / "fold{fold}" / "sslnbv" / "checkpoint.pt"  # untrained: not there
+    assert _split_timing(scenario, BUDGETS["tiny"], 0, missing) == {}  # no voxel-grid
+    budget = dataclasses.replace(BUDGETS["tiny"], reps=1, baselines=("voxel-grid",))
+    split = _split_timing(scenario, budget, 0, missing)["table1_split"]
+    assert split["fold"] == 1
+    names = [r["name"] for r in split["rows"]]
+    assert names == ["voxel-grid", "voxel", "paper", "fast"]
+    assert all(len(r["times_s"]["whole"]) == 1 for r in split["rows"])  # 2 decisions - warm-up
