@@ -43,8 +43,10 @@ QUICK_BATCH = 2
 """Training batch of ``--quick`` (BatchNorm needs two): a paper-preset step at N = 32
 takes seconds on a CPU."""
 TRAIN_BUDGET_S = 10.0
-"""Seconds of timed training steps per preset (at least two steps, at most ``repeats``);
-``--quick`` times one."""
+"""Seconds of timed training steps per preset (at least :data:`MIN_FLOOR_ROUNDS`, at most
+``repeats``); ``--quick`` times one."""
+MIN_FLOOR_ROUNDS = 5
+"""Fewest timed training steps, each between two GEMM trials (the floor ratio's median)."""
 QUICK_THREADS = 1
 """Torch threads of ``--quick`` unless told: on two cores shared with other jobs one
 thread is faster and steadier than two (``ig_prediction_pcnbv_by_threads`` says how much)."""
@@ -59,9 +61,23 @@ TARGETS: dict[str, tuple[str, float | None]] = {
     "ig_prediction_voxel_s": ("22/3.19 s", 0.5),
     "capture_s": ("-", 0.1),
     "novelty_s": ("-", 0.02),
+    "ig_prediction_shipped_s": ("-", 0.005),
+    "ig_prediction_shipped_votes_s": ("-", 0.025),
 }
 """Figure -> (the paper's CPU / GPU value, Table 1; seconds this 2-core CPU must stay
 under). The network figures are at the run's ``precision``."""
+RATIO_TARGETS: dict[str, tuple[str, float]] = {
+    "train_step_paper_floor_ratio": (">=", 0.75),
+    "train_step_fast_floor_ratio": (">=", 0.60),
+    "iteration_over_step": ("<=", 1.15),
+}
+"""Ratio figure -> (how it must compare, the bound): a step's floor (its FLOPs at the GEMM
+rate measured beside it) over its time, and an overlapped `fast` iteration over the `fast`
+step. Ratios of figures of one run hold on any machine, loaded or not."""
+SHIPPED_NETWORK = "s1-fold1"
+"""The shipped network whose decision time the table gives (the `fast` preset)."""
+SHIPPED_VOTES = 11
+"""Votes of the voted decision figure (``LearnedPlanner(votes=...)``)."""
 PAPER_T = 50_000
 """The paper's training iterations T, for the projected wall time of a run."""
 PRECISION_PRESETS = ("paper", "fast")
@@ -205,13 +221,57 @@ def _filled_buffer(cfg, n_candidates: int, accumulated: np.ndarray, capacity: in
     return buffer
 
 
+def gemm_trial(device: Any, n: int, precision: str = "fp32"):
+    """A callable that runs one n x n matrix product on ``device`` and returns its rate,
+    GFLOP/s: the machine's GEMM rate sampled between the steps it is the floor of."""
+    import torch
+
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    gen = torch.Generator(device).manual_seed(0)
+    a = torch.randn(n, n, device=device, generator=gen).to(dtype)
+    b = torch.randn(n, n, device=device, generator=gen).to(dtype)
+    sync = sync_device(device)
+
+    def trial() -> float:
+        t0 = time.perf_counter()
+        a @ b
+        sync()
+        return 2 * n**3 / (time.perf_counter() - t0) / 1e9
+
+    trial()  # warm-up
+    return trial
+
+
+def floor_gemm_n(device: Any, quick: bool) -> int:
+    """Matrix size of the GEMM trials beside the training steps: 2048 on the CPU (1024
+    with ``quick``), 4096 on a GPU."""
+    import torch
+
+    return 4096 if torch.device(device).type == "cuda" else 1024 if quick else 2048
+
+
+def floor_precision(device: Any) -> str:
+    """The precision of the best native GEMM rate on ``device`` (the floor's)."""
+    import torch
+
+    from sslnbv.learning.network import bf16_is_fast
+
+    return "bf16" if bf16_is_fast(torch.device(device)) else "fp32"
+
+
 def bench_train_step(net, cfg, buffer, batch_size: int, device: Any, max_repeats: int,
-                     quick: bool = False) -> dict:
+                     quick: bool = False, gemm_n: int | None = None) -> dict:
     """One Adam step of the online loop (step 7) on a batch of ``batch_size``.
 
     The first step is counted (FLOPs) and is the warm-up; then as many timed steps as fit
-    in :data:`TRAIN_BUDGET_S`, at least two, at most ``max_repeats``. ``quick``: the
-    counted step is the only one and its time is the figure.
+    in :data:`TRAIN_BUDGET_S`, at least :data:`MIN_FLOOR_ROUNDS`, at most ``max_repeats``.
+    ``quick``: the counted step is the only one and its time is the figure.
+
+    Each timed step sits between two GEMM trials of ``gemm_n`` (:func:`gemm_trial`, at
+    :func:`floor_precision`): ``floor_ratio`` is the median over the steps of (the step's
+    FLOPs at the mean rate of its two neighbouring trials) / (its time), 1 at the floor,
+    so the figure holds when other jobs slow the shared cores; ``gemm_gflops`` the median
+    rate. Without ``gemm_n`` neither is measured.
     """
     from sslnbv.learning.trainer import make_optimizer, optimisation_step
 
@@ -225,11 +285,31 @@ def bench_train_step(net, cfg, buffer, batch_size: int, device: Any, max_repeats
         sync()
 
     flops, first_s = count_flops(step)
+    out: dict[str, Any] = {"flops": flops, "batch": batch_size}
     if quick:
-        return {"seconds": first_s, "flops": flops, "batch": batch_size, "trials": 1}
-    repeats = max(2, min(max_repeats, int(TRAIN_BUDGET_S // max(first_s, 1e-9))))
-    return {"seconds": median_time(step, repeats, warmup=0), "flops": flops,
-            "batch": batch_size, "trials": repeats}
+        repeats = 1
+    else:
+        repeats = max(MIN_FLOOR_ROUNDS, min(max_repeats,
+                                            int(TRAIN_BUDGET_S // max(first_s, 1e-9))))
+    gemm = gemm_trial(device, gemm_n, floor_precision(device)) if gemm_n else None
+    rates = [gemm()] if gemm else []
+    times = []
+    for _ in range(repeats):
+        if quick:
+            times.append(first_s)  # the counted step is the figure
+        else:
+            t0 = time.perf_counter()
+            step()
+            times.append(time.perf_counter() - t0)
+        if gemm:
+            rates.append(gemm())
+    out.update(seconds=float(np.median(times)), trials=repeats)
+    if gemm:
+        ratios = [flops / (0.5 * (rates[i] + rates[i + 1]) * 1e9) / t
+                  for i, t in enumerate(times)]
+        out.update(floor_ratio=float(np.median(ratios)), gemm_gflops=float(np.median(rates)),
+                   floor_ratios=ratios)
+    return out
 
 
 def bench_prediction(net, points: np.ndarray, visited: np.ndarray, device: Any,
@@ -311,7 +391,8 @@ def _learning_preset(preset: str, cycle, quick: bool, repeats: int, gemm: float,
     train_batch = QUICK_BATCH if quick else TRAIN_BATCH
     step7_batch = min(cfg.batch_size, train_batch)
     buffer = _filled_buffer(cfg, m, acc, 2 * max(train_batch, step7_batch), rng)
-    train = bench_train_step(net, cfg, buffer, train_batch, dev, repeats, quick)
+    train = bench_train_step(net, cfg, buffer, train_batch, dev, repeats, quick,
+                             gemm_n=floor_gemm_n(dev, quick))
     step7 = train if step7_batch == train_batch else bench_train_step(
         net, cfg, buffer, step7_batch, dev, repeats, quick)
     steps = {  # (1) is sample_points then predict_ig, the latter timed above
@@ -337,6 +418,7 @@ def _learning_preset(preset: str, cycle, quick: bool, repeats: int, gemm: float,
         "train_step_s": train["seconds"], "train_batch": train_batch,
         "train_trials": train["trials"], "train_gflop": train["flops"] / 1e9,
         "train_gflops": train_gflops, "train_gemm_share": train_gflops / gemm,
+        "train_floor_ratio": train["floor_ratio"], "train_floor_gemm_gflops": train["gemm_gflops"],
         "_net": net, "_points": points, "_prediction": pred,
     }
 
@@ -381,6 +463,8 @@ def bench_learning(quick: bool, repeats: int, gemm_gflops: float, device: Any,
         "ig_prediction_pcnbv_gemm_share": paper["prediction_gemm_share"],
         "train_step_paper_s": paper["train_step_s"],
         "train_step_fast_s": per["fast"]["train_step_s"],
+        "train_step_paper_floor_ratio": paper["train_floor_ratio"],
+        "train_step_fast_floor_ratio": per["fast"]["train_floor_ratio"],
         "iteration_fast_s": per["fast"]["iteration_s"],
         "train_step_s_by_precision": by_precision,
         "projected_T_s": {p: per[p]["iteration_s"] * PAPER_T for p in PRESETS},
@@ -393,8 +477,26 @@ def bench_learning(quick: bool, repeats: int, gemm_gflops: float, device: Any,
     for key in ("prediction_s", "prediction_gflop", "prediction_gflops",
                 "prediction_gemm_share", "iteration_s", "iteration_steps",
                 "iteration_train_batch", "train_step_s", "train_batch", "train_trials",
-                "train_gflop", "train_gflops", "train_gemm_share"):
+                "train_gflop", "train_gflops", "train_gemm_share", "train_floor_ratio",
+                "train_floor_gemm_gflops"):
         out[key] = {p: per[p][key] for p in PRESETS}
+    return out
+
+
+def bench_shipped(cycle, repeats: int, device: Any = "cpu") -> dict:
+    """The decision of the shipped network :data:`SHIPPED_NETWORK` on the bench cycle (33
+    candidates): ``LearnedPlanner.predict``, i.e. sampling P^a and the forward pass, with
+    one vote and with :data:`SHIPPED_VOTES` (one batched forward pass), median seconds."""
+    import torch
+
+    from sslnbv.learning.planner import LearnedPlanner
+
+    out = {}
+    for key, votes in (("ig_prediction_shipped_s", 1),
+                       ("ig_prediction_shipped_votes_s", SHIPPED_VOTES)):
+        planner = LearnedPlanner(SHIPPED_NETWORK, device=torch.device(device), votes=votes)
+        planner.reset(cycle, np.random.default_rng(0))
+        out[key] = median_time(lambda p=planner: p.predict(cycle.state), repeats, warmup=2)
     return out
 
 
@@ -447,13 +549,17 @@ def bench_scaling(cycle, quick: bool, repeats: int, planner=None, net=None,
 
 
 def checks(result: dict) -> dict:
-    """Figure -> whether it is under its target (:data:`TARGETS`); ``None`` where the run
-    does not say (the capture of ``--quick`` uses a smaller camera)."""
+    """Figure -> whether it is under its target (:data:`TARGETS`) or meets its bound
+    (:data:`RATIO_TARGETS`); ``None`` where the run does not say (the capture of
+    ``--quick`` uses a smaller camera)."""
     out: dict[str, bool | None] = {}
     for key, (_, target) in TARGETS.items():
         if target is None or key not in result:
             continue
         out[key] = None if result["quick"] and key == "capture_s" else result[key] < target
+    for key, (how, bound) in RATIO_TARGETS.items():
+        if result.get(key) is not None:
+            out[key] = result[key] >= bound if how == ">=" else result[key] <= bound
     return out
 
 
@@ -541,6 +647,7 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
     out["train_step_floor_s"] = {p: out["train_gflop"][p] / best for p in PRESETS}
     out["prediction_floor_s"] = {p: out["prediction_gflop"][p] / best for p in PRESETS}
     net = out.pop("paper_net")
+    out.update(bench_shipped(cycle, repeats if quick else PREDICTION_TRIALS))
     lap("learning")
     torch.set_num_threads(threads)
     out["scaling"] = bench_scaling(cycle, quick, repeats, planner, net,
@@ -555,7 +662,8 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
         out["cuda"] = {"device": device, "gemm_gflops": gemm, "precision": gpu_precision,
                        "ig_prediction_voxel_s": bench_voxel(cycle, 33, repeats, device)["seconds"],
                        **bench_learning(quick, repeats, gemm, device, cycle, steps,
-                                        gpu_precision)}
+                                        gpu_precision),
+                       **bench_shipped(cycle, repeats if quick else PREDICTION_TRIALS, device)}
         del out["cuda"]["paper_net"]
         lap("cuda")
     out["checks"] = checks(out)

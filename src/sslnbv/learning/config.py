@@ -16,6 +16,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+from sslnbv.spec import option
+
 C = TypeVar("C")
 
 
@@ -126,6 +128,12 @@ class SSLConfig:
     ``checkpoint-<iteration>.pt``: the networks of the annotation-efficiency curves
     (Figs. 8 and 11), taken at fixed ratios A_ssl / A_off. Those beyond T are never
     reached."""
+    overlap: bool = option(False)
+    """Ours, not the paper's: collection beside learning. The Adam update(s) of iteration t
+    run on a worker thread while iteration t + 1's steps 1-6 (prediction, choice, capture,
+    Eq. 2, fusion) run on the main one, so the network that acts is one update stale (it
+    has all updates up to t - 1). False is the paper's sequential loop
+    (:func:`~sslnbv.learning.online.train_sslnbv`)."""
 
     def __post_init__(self) -> None:
         if self.updates_per_iteration < 1:

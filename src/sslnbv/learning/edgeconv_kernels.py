@@ -186,7 +186,7 @@ def _set_affine(affine, layer, gamma, beta, mean, biased_var, eps):
     affine[2, layer], affine[3, layer] = gamma * invstd, beta - mean * gamma * invstd
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # the overlapped learner's thread
 def dense_edgeconv_forward(centre, idx, edge_w, gamma, beta, mean, var, batch_stats, eps, g):
     """The block's max features and what its backward needs.
 
@@ -272,7 +272,7 @@ def _backward_cloud(layer, grad, arg, idx, w, u, affine, alpha, offset, dh, du, 
             _relu_mask_sums(dh[m], z, u[m], affine[0, m], affine[1, m], red)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # the overlapped learner's thread
 def dense_edgeconv_backward(grad, arg, idx, edge_w, u, affine, n_bn, batch_stats, g):
     """Gradients of the block from ``grad`` (B, L g, N), the gradient of its max features,
     and what :func:`dense_edgeconv_forward` returned. ``n_bn``: layers with BatchNorm.

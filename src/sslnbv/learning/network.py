@@ -128,7 +128,7 @@ def knn_indices(x: torch.Tensor, k: int) -> torch.Tensor:
         return dist.topk(k, dim=-1, largest=False, sorted=False).indices
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # the overlapped learner's thread
 def nearest_k(xt: np.ndarray, k: int) -> np.ndarray:
     """The k nearest other points of every point of every cloud, (B, C, N) -> (B, N, k)
     int64 column indices, in no particular order.
@@ -341,7 +341,7 @@ class SelfAttention(nn.Module):
         beta = torch.softmax(g @ f.transpose(1, 2), dim=-1)  # (B, N, N)
         attended = beta @ h
         x = torch.cat([per_point, shared.expand(-1, per_point.shape[1], -1)], dim=-1)
-        return self.gamma.to(attended.dtype) * attended + x.to(attended.dtype)
+        return torch.addcmul(x.to(attended.dtype), self.gamma.to(attended.dtype), attended)
 
 
 def _split_linear(layer: nn.Linear, per_point: torch.Tensor,
@@ -405,14 +405,19 @@ class PCNBVNet(nn.Module):
         bf16 = resolve_precision(self.cfg.precision, points.device) == "bf16"
         with torch.autocast(points.device.type, torch.bfloat16, enabled=bf16):
             f0 = self.features(points)
-            g0 = max_over_points(f0, keepdim=True)
-            f2 = self.attention(f0, torch.cat([g0, view_state.unsqueeze(1).to(g0.dtype)],
-                                              dim=-1))
-            g1 = max_over_points(self.mlp1(f2))
-            hidden = self.mlp2[:-1](g1)
+            hidden = self.head(f0, view_state)
         # The output layer in fp32: bf16 keeps 8 bits of mantissa, so bf16 outputs near
         # 0.8 come in steps of 1/256 and close views would tie; this layer is tiny.
         return self.mlp2[-1](hidden.float())
+
+    def head(self, f0: torch.Tensor, view_state: torch.Tensor) -> torch.Tensor:
+        """F0 (B, N, C0), V (B, M) -> the last hidden layer of MLP2 (B, mlp2[-1]): G0, F1,
+        self-attention, MLP1 and its max, MLP2 but its output layer. Plain torch ops only
+        (the EdgeConv kernels sit in :attr:`features`)."""
+        g0 = max_over_points(f0, keepdim=True)
+        f2 = self.attention(f0, torch.cat([g0, view_state.unsqueeze(1).to(g0.dtype)], dim=-1))
+        g1 = max_over_points(self.mlp1(f2))
+        return self.mlp2[:-1](g1)
 
 
 def init_weights(net: M, generator: torch.Generator) -> M:

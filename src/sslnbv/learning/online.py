@@ -8,9 +8,11 @@ reconstructs the plant and yields one weakly supervised training sample.
 
 from __future__ import annotations
 
+import copy
 import logging
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -21,7 +23,7 @@ import torch
 
 from sslnbv.env import CycleState, ReconstructionCycle
 from sslnbv.learning.augment import CandidateSymmetry, candidate_symmetry, rotate_batch
-from sslnbv.learning.buffer import ReplayBuffer
+from sslnbv.learning.buffer import ReplayBatch, ReplayBuffer
 from sslnbv.learning.checkpoint import (
     CHECKPOINT_NAME,
     FORMAT_VERSION,
@@ -35,6 +37,7 @@ from sslnbv.learning.config import SSLConfig
 from sslnbv.learning.exploration import epsilon_greedy, epsilon_schedule
 from sslnbv.learning.losses import weak_target
 from sslnbv.learning.network import (
+    PCNBVNet,
     build_network,
     pick_device,
     predict_ig,
@@ -111,13 +114,37 @@ def train_sslnbv(
         run.provenance = provenance
     metrics = MetricsLog(out_dir / "metrics.csv", METRIC_COLUMNS,
                          keep_until=run.iteration if resume else None)
-    net, buffer, rngs = run.net, run.buffer, run.rngs
+    net = run.net
     n_views = min(cfg.views_per_cycle, net.n_candidates)
     if n_views < 2:
         raise ValueError(f"a cycle needs at least 2 views (start + 1 planned), got {n_views}")
     symmetry = replay_symmetry(cfg, run.cycle)
     clock = time.perf_counter() - run.wall_time_s
     counted = run.cycle.faults if resume else 0  # capture faults already in a row
+    learner = OverlappedLearner(run) if cfg.overlap else None
+    actor = learner.actor if learner is not None else net
+    try:
+        _loop(run, cfg, env_factory, out_dir, metrics, progress, device, symmetry, clock,
+              counted, n_views, actor, learner)
+    finally:
+        if learner is not None:
+            learner.close()
+    metrics.close()
+    path = out_dir / CHECKPOINT_NAME
+    if not path.exists():  # resumed a run that was already finished
+        save_checkpoint(path, run_payload(run, cfg))
+    return path
+
+
+def _loop(run: OnlineRun, cfg: SSLConfig, env_factory: EnvFactory, out_dir: Path,
+          metrics: MetricsLog, progress: Progress | None, device: torch.device,
+          symmetry: CandidateSymmetry | None, clock: float, counted: int, n_views: int,
+          actor: PCNBVNet, learner: OverlappedLearner | None) -> None:
+    """The iterations of :func:`train_sslnbv`; ``learner``: the overlapped update
+    (``cfg.overlap``), ``actor`` the network steps 1-2 predict with (``run.net`` itself
+    without it)."""
+    net, buffer, rngs = run.net, run.buffer, run.rngs
+    pending: dict[str, Any] | None = None  # the row whose update is still running
     while run.iteration < cfg.iterations:
         if run.state.step >= n_views:  # cycle done: a new random training plant and pose
             _begin_cycle(run, env_factory)
@@ -130,7 +157,7 @@ def train_sslnbv(
         #     are the ones stored in step 5, so the sample is exactly what the net saw.
         points = sample_points(state.accumulated, net.cfg.n_points, rngs["act"])
         view_state = state.view_state  # a copy: step() below sets V_{t+1} in place
-        predicted = predict_ig(net, points, view_state, device)
+        predicted = predict_ig(actor, points, view_state, device)
         # (2) Epsilon-greedy choice of v_{t+1} among the unvisited views (Eq. 1).
         view = epsilon_greedy(predicted, state.visited, run.epsilon, rngs["act"])
         # (3) Move the camera to v_{t+1} and capture P^c_{t+1}; (4) measure its IG
@@ -147,10 +174,24 @@ def train_sslnbv(
         if cfg.hindsight:
             buffer.relabel(view, run.cycle.earlier_labels(view)[:-1])
         target, mask = weak_target(view, label, net.n_candidates)
+        if learner is not None and pending is not None:
+            # the previous iteration's update ran beside this collection: its row now
+            pending["loss"] = learner.wait()
+            pending["wall_time_s"] = time.perf_counter() - clock
+            finish_iteration(run, cfg, pending, metrics, progress, out_dir,
+                             partial(run_payload, run, cfg), lambda: float("nan"))
+            pending = None
         buffer.add(points, view_state, target, mask)
         # (7) Once D holds more than N samples: one Adam step on a random batch B_t
         #     with the weak loss L^w (Eqs. 4-5); cfg.updates_per_iteration of them.
-        loss = replay_updates(run, cfg, symmetry, device)
+        #     With cfg.overlap the batches are drawn here and the updates run on the
+        #     learner's thread while the next iteration collects.
+        batches = replay_batches(run, cfg, symmetry, device)
+        loss = None
+        if learner is None:
+            loss = train_on(run, batches)
+        elif batches is not None:
+            learner.submit(batches)
 
         run.iteration += 1
         run.wall_time_s = time.perf_counter() - clock
@@ -161,15 +202,16 @@ def train_sslnbv(
                "eval_recon": None, "faults": run.cycle.faults - counted,
                "wall_time_s": run.wall_time_s}
         counted = run.cycle.faults
+        if learner is not None and learner.busy:
+            if not needs_network(run.iteration, cfg):
+                pending = row  # finished once the update is done, beside the next collection
+                continue
+            row["loss"] = learner.wait()  # a checkpoint, an evaluation or the end: drain
+            run.wall_time_s = row["wall_time_s"] = time.perf_counter() - clock
         finish_iteration(run, cfg, row, metrics, progress, out_dir,
                          partial(run_payload, run, cfg),
                          partial(evaluate_cycles, net, env_factory, cfg.eval_cycles, n_views,
                                  run.val_seed, device))
-    metrics.close()
-    path = out_dir / CHECKPOINT_NAME
-    if not path.exists():  # resumed a run that was already finished
-        save_checkpoint(path, run_payload(run, cfg))
-    return path
 
 
 # -- the pieces the loop uses ---------------------------------------------------------------
@@ -194,16 +236,85 @@ def replay_updates(run: TrainingRun, cfg: SSLConfig, symmetry: CandidateSymmetry
                    device: torch.device) -> float | None:
     """Step 7: once D holds more than N samples, ``cfg.updates_per_iteration`` Adam steps
     with L^w (Eqs. 4-5), each on its own random batch B_t; their mean loss (None before)."""
+    return train_on(run, replay_batches(run, cfg, symmetry, device))
+
+
+def replay_batches(run: TrainingRun, cfg: SSLConfig, symmetry: CandidateSymmetry | None,
+                   device: torch.device) -> list[ReplayBatch] | None:
+    """Step 7's random batches B_t, ``cfg.updates_per_iteration`` of them, once D holds
+    more than N samples (None before); copies, so D may change while they train."""
     if len(run.buffer) <= cfg.batch_size:
         return None
-    losses = []
+    batches = []
     for _ in range(cfg.updates_per_iteration):
         batch = run.buffer.sample(cfg.batch_size, run.rngs["replay"], device)
         if symmetry is not None:  # each sample turned with the world (ours, optional)
             batch = rotate_batch(batch, symmetry, run.rngs["replay"])
-        losses.append(optimisation_step(run.net, run.optimizer, run.scheduler, batch,
-                                        weak=True))
-    return float(np.mean(losses))
+        batches.append(batch)
+    return batches
+
+
+def train_on(run: TrainingRun, batches: list[ReplayBatch] | None) -> float | None:
+    """One Adam step with L^w on each batch; their mean loss (None without batches)."""
+    if batches is None:
+        return None
+    return float(np.mean([optimisation_step(run.net, run.optimizer, run.scheduler, batch,
+                                            weak=True) for batch in batches]))
+
+
+def needs_network(iteration: int, cfg: SSLConfig) -> bool:
+    """Whether what follows ``iteration`` reads the trained network (validation, a
+    checkpoint or a kept copy, the end of the run): the overlapped loop waits there."""
+    return (bool(cfg.eval_every) and iteration % cfg.eval_every == 0
+            or iteration % cfg.checkpoint_every == 0 or iteration >= cfg.iterations
+            or iteration in cfg.snapshot_at)
+
+
+class OverlappedLearner:
+    """Step 7 on a worker thread, beside the next iteration's collection (``cfg.overlap``).
+
+    :meth:`submit` starts the updates of iteration t on ``run.net``; :meth:`wait` returns
+    their mean loss once done and copies the updated weights (and BatchNorm statistics)
+    into :attr:`actor`, the network steps 1-2 predict with. Between the two the actor
+    holds the weights before iteration t's updates: the one-step staleness of the
+    option. The batches are drawn on the main thread, in the sequential loop's order, and
+    the updates are the same ops on the same data, so a run is deterministic for its seed
+    and, where the choices do not depend on the network (epsilon = 1), equal to the
+    sequential run. Torch and the EdgeConv kernels release the GIL, so the two threads
+    share the cores; on two cores one torch thread each is the natural split.
+    """
+
+    def __init__(self, run: TrainingRun) -> None:
+        self.run = run
+        self.actor: PCNBVNet = copy.deepcopy(run.net)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sslnbv-learner")
+        self._future: Future[float | None] | None = None
+
+    @property
+    def busy(self) -> bool:
+        """Whether updates were submitted and not yet waited for."""
+        return self._future is not None
+
+    def submit(self, batches: list[ReplayBatch]) -> None:
+        if self._future is not None:
+            raise RuntimeError("the previous update was not waited for")
+        self._future = self._pool.submit(train_on, self.run, batches)
+
+    def wait(self) -> float | None:
+        """The submitted updates' mean loss (None when none were); the actor synced."""
+        if self._future is None:
+            return None
+        future, self._future = self._future, None
+        loss = future.result()  # re-raises the learner's error (e.g. a diverged loss)
+        with torch.no_grad():
+            for mine, theirs in zip(self.actor.state_dict().values(),
+                                    self.run.net.state_dict().values(), strict=True):
+                mine.copy_(theirs)
+        return loss
+
+    def close(self) -> None:
+        """Wait for running work and stop the thread."""
+        self._pool.shutdown(wait=True)
 
 
 

@@ -69,10 +69,28 @@ def optimisation_step(net: PCNBVNet, optimizer: torch.optim.Optimizer,
     return float(loss.detach())
 
 
-def make_optimizer(net: PCNBVNet, lr: float, weight_decay: float, step: int, gamma: float
+def adam_implementation(net: torch.nn.Module) -> dict[str, bool]:
+    """Adam's ``fused`` / ``foreach`` flags for ``net``: the fused kernel (one pass over
+    every parameter, torch's own) where all parameters are float on the CPU or CUDA, else
+    the per-parameter loop. The same update either way (within rounding: the fused
+    kernel computes it in another order); on the CPU the loop's many small ops cost a
+    `fast` step 5-60 % (more on a loaded machine), the fused kernel about 1 %."""
+    params = list(net.parameters())
+    fused = bool(params) and all(p.device.type in ("cpu", "cuda") and p.dtype.is_floating_point
+                                 for p in params)
+    return {"fused": fused, "foreach": False}
+
+
+def make_optimizer(net: PCNBVNet, lr: float, weight_decay: float, step: int, gamma: float,
+                   fused: bool | None = None
                    ) -> tuple[torch.optim.Adam, torch.optim.lr_scheduler.StepLR | None]:
-    """Adam and, when ``step`` > 0, StepLR(step, gamma) stepped once per update."""
-    optimizer = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+    """Adam and, when ``step`` > 0, StepLR(step, gamma) stepped once per update.
+
+    ``fused``: Adam's fused kernel (default :func:`adam_implementation`'s choice);
+    ``False`` is the per-parameter reference loop the tests hold it to.
+    """
+    impl = adam_implementation(net) if fused is None else {"fused": fused, "foreach": False}
+    optimizer = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay, **impl)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step, gamma) if step > 0 else None
     return optimizer, scheduler
 
@@ -163,6 +181,8 @@ def restore_training(out_dir: Path, method: str, cfg: Any, lr_step: int, capacit
     net = network_from_checkpoint(ckpt, device)
     optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, lr_step, cfg.lr_gamma)
     optimizer.load_state_dict(ckpt["optimizer"])
+    for group in optimizer.param_groups:  # a checkpoint's flags are not its state
+        group.update(adam_implementation(net))
     if scheduler is not None and ckpt["scheduler"] is not None:
         scheduler.load_state_dict(ckpt["scheduler"])
     buffer = ReplayBuffer(capacity, net.cfg.n_points, net.n_candidates)
