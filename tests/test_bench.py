@@ -9,15 +9,18 @@ import sys
 import pytest
 from rich.console import Console
 
-from sslnbv.bench.measure import ITERATION_STEPS, PRESETS, TARGETS
+from sslnbv.bench.measure import ITERATION_STEPS, PRESETS, RATIO_TARGETS, TARGETS
 from sslnbv.bench.table import STEP_LABELS, render_bench
 from sslnbv.evaluation.timing import median_time
 
 SECONDS = ("ig_prediction_pcnbv_s", "ig_prediction_voxel_s", "capture_s", "novelty_s",
            "gemm_gflops", "gemm_gflops_bf16", "train_step_paper_s", "train_step_fast_s",
-           "iteration_fast_s")
+           "iteration_fast_s", "ig_prediction_shipped_s", "ig_prediction_shipped_votes_s",
+           "train_step_paper_floor_ratio", "train_step_fast_floor_ratio", "iteration_over_step",
+           "iteration_over_step_sequential")
 PER_PRESET = ("iteration_s", "train_step_s", "prediction_s", "train_gflops",
-              "train_gemm_share", "prediction_gflops", "prediction_gemm_share")
+              "train_gemm_share", "prediction_gflops", "prediction_gemm_share",
+              "train_floor_ratio", "train_floor_gemm_gflops")
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +74,11 @@ def test_quick_json_has_every_figure(quick):
 
 
 def test_quick_json_checks_and_scaling(quick):
-    assert set(quick["checks"]) == set(TARGETS)
+    assert set(quick["checks"]) == set(TARGETS) | set(RATIO_TARGETS)
+    assert quick["train_step_fast_floor_ratio"] == quick["train_floor_ratio"]["fast"]
+    assert set(quick["iteration_loop_fast_s"]) == {"sequential", "overlap"}
+    assert quick["iteration_over_step"] == pytest.approx(
+        quick["iteration_loop_fast_s"]["overlap"] / quick["train_step_fast_s"])
     assert quick["checks"]["capture_s"] is None  # the quick camera is not the table's
     assert all(isinstance(v, bool) for k, v in quick["checks"].items() if k != "capture_s")
     sc = quick["scaling"]
@@ -92,6 +99,7 @@ def test_render_bench_shows_every_figure_and_verdict(quick):
         console.print(part)
     text = console.export_text()
     for word in ("PC-NBV IG", "Voxel-NBV IG", "capture", "Eq. 2", "GEMM", "quick",
+                 "s1-fold1 decision", "floor / time", "overlapped",
                  *PRESETS, *STEP_LABELS):
         assert word in text, word
     assert "PASS" in text or "FAIL" in text

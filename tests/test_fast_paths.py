@@ -135,3 +135,35 @@ def test_overlapped_run_is_deterministic_and_learns_like_the_sequential_one(tmp_
         ovl_mean.append(np.nanmean(ovl))
     np.testing.assert_allclose(ovl_mean, seq_mean, rtol=0.3)
     assert np.mean(ovl_mean) <= 1.3 * np.mean(seq_mean)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the fallback without CUDA")
+def test_gpu_check_without_cuda_says_so_and_writes_nothing(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "gpu_check.py"
+    out = tmp_path / "bench-gpu.json"
+    done = subprocess.run([sys.executable, str(script), "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and "no CUDA" in done.stderr
+    assert not out.exists()
+
+
+def test_attention_gamma_gradient_is_autograds():
+    """The residual's hand-written backward against autograd's generic one (gamma too)."""
+    torch.manual_seed(1)
+    att = SelfAttention(20)
+    with torch.no_grad():
+        att.gamma.fill_(-0.3)
+    per_point, shared = torch.randn(3, 9, 14, requires_grad=True), torch.randn(3, 1, 6)
+    grad = torch.randn(3, 9, 20)
+    out = att(per_point, shared)
+    d_gamma, d_pp = torch.autograd.grad(out, (att.gamma, per_point), grad)
+    x = torch.cat([per_point, shared.expand(-1, 9, -1)], dim=-1)
+    f, g, h = (torch.relu(conv(x)) for conv in (att.f, att.g, att.h))
+    ref = att.gamma * (torch.softmax(g @ f.transpose(1, 2), dim=-1) @ h) + x
+    r_gamma, r_pp = torch.autograd.grad(ref, (att.gamma, per_point), grad)
+    torch.testing.assert_close(d_gamma, r_gamma, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(d_pp, r_pp, rtol=1e-5, atol=1e-6)

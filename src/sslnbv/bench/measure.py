@@ -483,6 +483,47 @@ def bench_learning(quick: bool, repeats: int, gemm_gflops: float, device: Any,
     return out
 
 
+OVERLAP_ITERATIONS = 10
+"""Training iterations (after the buffer first holds more than N samples) of the loop
+figures; ``--quick``: 3."""
+
+
+def bench_online_loop(scenario: Scenario, quick: bool, overlap: bool, precision: str = "fp32",
+                      seed: int = 0, iterations: int | None = None,
+                      device: Any = "cpu") -> dict:
+    """Wall time of whole `fast` iterations of the online loop (``train_sslnbv`` on the
+    scenario's fold-1 training plants, the bench's threads), with or without
+    ``SSLConfig.overlap``: ``iteration_s`` the median time between the metrics rows of
+    the iterations that train, the first one left out (warm-up), ``wall_s`` the run's.
+    ``iterations``: the run's length (default: N + 2 + :data:`OVERLAP_ITERATIONS`, so that
+    that many train). ``--quick``: batch :data:`QUICK_BATCH`, 3 training iterations."""
+    import tempfile
+
+    import torch
+
+    from sslnbv.learning.config import ssl_config
+    from sslnbv.learning.online import train_sslnbv
+
+    batch = QUICK_BATCH if quick else TRAIN_BATCH
+    total = iterations or batch + 2 + (3 if quick else OVERLAP_ITERATIONS)
+    cfg = ssl_config("fast", network={"precision": precision}, batch_size=batch,
+                     iterations=total, eval_every=0, checkpoint_every=10**9, overlap=overlap)
+    times: list[float] = []
+    last = [0.0]
+
+    def progress(row: dict) -> None:
+        last[0] = row["wall_time_s"]
+        if row["loss"] is not None:
+            times.append(row["wall_time_s"])
+
+    with tempfile.TemporaryDirectory() as tmp:
+        train_sslnbv(cfg, CycleFactory(scenario, scenario.training_plants(1)), tmp, seed,
+                     progress=progress, device=torch.device(device))
+    diffs = np.diff(times)  # from the first training row on: its own time is left out
+    return {"iteration_s": float(np.median(diffs)), "iterations": len(diffs),
+            "wall_s": last[0]}
+
+
 def bench_shipped(cycle, repeats: int, device: Any = "cpu") -> dict:
     """The decision of the shipped network :data:`SHIPPED_NETWORK` on the bench cycle (33
     candidates): ``LearnedPlanner.predict``, i.e. sampling P^a and the forward pass, with
@@ -649,6 +690,15 @@ def _run_bench(quick: bool, device: str | None, threads: int, precision: str) ->
     net = out.pop("paper_net")
     out.update(bench_shipped(cycle, repeats if quick else PREDICTION_TRIALS))
     lap("learning")
+    torch.set_num_threads(threads)
+    loops = {mode: bench_online_loop(s1, quick, overlap=mode == "overlap",
+                                     precision=cpu_precision)
+             for mode in ("sequential", "overlap")}
+    step = out["train_step_fast_s"]
+    out["iteration_loop_fast_s"] = {m: v["iteration_s"] for m, v in loops.items()}
+    out["iteration_over_step"] = loops["overlap"]["iteration_s"] / step
+    out["iteration_over_step_sequential"] = loops["sequential"]["iteration_s"] / step
+    lap("loop")
     torch.set_num_threads(threads)
     out["scaling"] = bench_scaling(cycle, quick, repeats, planner, net,
                                    out["ig_prediction_voxel_s"])

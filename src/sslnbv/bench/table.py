@@ -3,7 +3,16 @@
 
 from __future__ import annotations
 
-from sslnbv.bench.measure import ITERATION_STEPS, PAPER_T, PRESETS, QUICK_BATCH, TARGETS
+from sslnbv.bench.measure import (
+    ITERATION_STEPS,
+    PAPER_T,
+    PRESETS,
+    QUICK_BATCH,
+    RATIO_TARGETS,
+    SHIPPED_NETWORK,
+    SHIPPED_VOTES,
+    TARGETS,
+)
 
 
 def machine_line(info: dict) -> str:
@@ -82,6 +91,10 @@ def render_bench(result: dict) -> list:
     row("train N=32, paper", "train_step_paper_s")
     row("train N=32, fast", "train_step_fast_s")
     row("iteration, fast", "iteration_fast_s")
+    if "ig_prediction_shipped_s" in result:  # older bench.json files lack them
+        row(f"{SHIPPED_NETWORK} decision", "ig_prediction_shipped_s")
+        row(f"{SHIPPED_NETWORK} decision, {SHIPPED_VOTES} votes",
+            "ig_prediction_shipped_votes_s")
     row("Voxel-NBV IG, 3 mm", "ig_prediction_voxel_s")
     row(f"capture {result['camera']}", "capture_s")
     row("Eq. 2 IG 30k vs 100k", "novelty_s")
@@ -128,4 +141,20 @@ def render_bench(result: dict) -> list:
                           f"{share['fp32']:.0%} / "
                           + (f"{share['bf16']:.0%}" if native else "-"),
                           f"{result['projected_T_s'][p] / 3600:.1f}")
-    return [head, table, precision, steps, growth, voxel]
+    ratios = Table(title="Ratios of figures of this run (hold on any machine)", box=box.SIMPLE,
+                   caption="floor ratio: the step's FLOPs at the GEMM rate measured between "
+                   "the steps / its time (median); loop: a whole `fast` iteration / the "
+                   "`fast` step")
+    for col in ("figure", "value", "target", "holds"):
+        ratios.add_column(col)
+    labels = {"train_step_paper_floor_ratio": "paper step, floor / time",
+              "train_step_fast_floor_ratio": "fast step, floor / time",
+              "iteration_over_step": "fast iteration / step, overlapped"}
+    for key, (how, bound) in RATIO_TARGETS.items():
+        if result.get(key) is not None:
+            ratios.add_row(labels.get(key, key), f"{result[key]:.2f}", f"{how} {bound:g}",
+                           _verdict(ok.get(key)))
+    if result.get("iteration_over_step_sequential") is not None:
+        ratios.add_row("fast iteration / step, sequential",
+                       f"{result['iteration_over_step_sequential']:.2f}", "report", "-")
+    return [head, table, ratios, precision, steps, growth, voxel]

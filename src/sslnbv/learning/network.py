@@ -341,7 +341,31 @@ class SelfAttention(nn.Module):
         beta = torch.softmax(g @ f.transpose(1, 2), dim=-1)  # (B, N, N)
         attended = beta @ h
         x = torch.cat([per_point, shared.expand(-1, per_point.shape[1], -1)], dim=-1)
-        return torch.addcmul(x.to(attended.dtype), self.gamma.to(attended.dtype), attended)
+        return _ScaledResidual.apply(x.to(attended.dtype), self.gamma.to(attended.dtype),
+                                     attended)
+
+
+class _ScaledResidual(torch.autograd.Function):
+    """``x + gamma * a`` for a one-element ``gamma``, in one pass each way: forward one
+    ``addcmul``, backward ``grad * gamma`` for ``a``, ``grad`` itself for ``x`` and one
+    dot product for ``gamma`` (autograd's generic rule makes two more full-size passes:
+    ``grad * a`` materialised, then summed)."""
+
+    @staticmethod
+    def forward(ctx, x, gamma, a):
+        ctx.save_for_backward(gamma, a)
+        return torch.addcmul(x, gamma, a)
+
+    @staticmethod
+    def backward(ctx, grad):
+        gamma, a = ctx.saved_tensors
+        d_gamma = d_a = None
+        if ctx.needs_input_grad[1]:  # in fp32 whatever the dtype of the activations
+            d_gamma = torch.dot(grad.reshape(-1).float(), a.reshape(-1).float())
+            d_gamma = d_gamma.reshape(gamma.shape).to(gamma.dtype)
+        if ctx.needs_input_grad[2]:
+            d_a = grad * gamma
+        return grad, d_gamma, d_a
 
 
 def _split_linear(layer: nn.Linear, per_point: torch.Tensor,
