@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -537,7 +538,7 @@ def bench_shipped(cycle, repeats: int, device: Any = "cpu") -> dict:
                        ("ig_prediction_shipped_votes_s", SHIPPED_VOTES)):
         planner = LearnedPlanner(SHIPPED_NETWORK, device=torch.device(device), votes=votes)
         planner.reset(cycle, np.random.default_rng(0))
-        out[key] = median_time(lambda p=planner: p.predict(cycle.state), repeats, warmup=2)
+        out[key] = median_time(partial(planner.predict, cycle.state), repeats, warmup=2)
     return out
 
 

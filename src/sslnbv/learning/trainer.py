@@ -89,8 +89,9 @@ def make_optimizer(net: PCNBVNet, lr: float, weight_decay: float, step: int, gam
     ``fused``: Adam's fused kernel (default :func:`adam_implementation`'s choice);
     ``False`` is the per-parameter reference loop the tests hold it to.
     """
-    impl = adam_implementation(net) if fused is None else {"fused": fused, "foreach": False}
-    optimizer = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay, **impl)
+    use_fused = adam_implementation(net)["fused"] if fused is None else fused
+    optimizer = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay,
+                                 fused=use_fused, foreach=False)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step, gamma) if step > 0 else None
     return optimizer, scheduler
 
