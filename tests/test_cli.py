@@ -120,6 +120,7 @@ def test_train_with_two_actors_in_turn(tmp_path, toy_objs):
     assert "staleness" in (tmp_path / "metrics.csv").read_text().splitlines()[0]
 
 
+@pytest.mark.slow
 def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
     from sslnbv.learning.train import offline_annotations
     from sslnbv.studies.experiment import run_experiment
@@ -167,6 +168,7 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
     assert all(p.read_text() != c for p, c in journals)  # every cycle run afresh
 
 
+@pytest.mark.slow
 def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
     from sslnbv.learning.train import train_method
     from sslnbv.studies.experiment import run_experiment

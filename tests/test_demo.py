@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from sslnbv.studies.demo import DemoConfig, run_demo
 
+pytestmark = pytest.mark.slow  # starts Ray / ROS, trains or runs a study: make check skips it
 
 def test_demo_writes_its_report(tmp_path):
     cfg = DemoConfig(cycles=2, baselines=("random",), finetune_iterations=4,

@@ -8,6 +8,8 @@ import pytest
 from sslnbv.studies.efficiency import efficiency_markdown, snapshot_iterations
 from sslnbv.studies.experiment import timing_markdown
 
+pytestmark = pytest.mark.slow  # starts Ray / ROS, trains or runs a study: make check skips it
+
 
 def test_snapshots_fall_at_the_papers_ratios_of_a_off():
     # S1 of the paper: A_off = 8000 x 33; 9 % of it is where SSL-NBV matched PC-NBV

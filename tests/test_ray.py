@@ -25,6 +25,8 @@ from sslnbv.planners.simple import RandomPlanner
 from sslnbv.ray_support import Execution
 from sslnbv.world.scenarios import get_scenario
 
+pytestmark = pytest.mark.slow  # starts Ray / ROS, trains or runs a study: make check skips it
+
 
 @pytest.fixture(scope="module")
 def ray_instance():

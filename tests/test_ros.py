@@ -31,6 +31,8 @@ from sslnbv.world.scenarios import Placement, get_scenario
 from sslnbv.world.sensor import DepthFrame
 from sslnbv.world.sources import SimulatedSource
 
+pytestmark = pytest.mark.slow  # starts Ray / ROS, trains or runs a study: make check skips it
+
 SRC = Path(__file__).resolve().parents[1] / "src"
 WIDTH, HEIGHT = 160, 120
 SIM_QUIET = ["--width", str(WIDTH), "--height", str(HEIGHT), "--motion-time", "0",

@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 import test_ros as base
 from sslnbv.evaluation.crossval import evaluate_planner
 from test_ros import SIM_QUIET, records, rw_small
 
+pytestmark = pytest.mark.slow  # starts Ray / ROS, trains or runs a study: make check skips it
 ros, rosmaster, master, nodes = base.ros, base.rosmaster, base.master, base.nodes
 
 FAULTS = ("ignore:3", "unreachable:5", "no-tf:7", "late-tf:9", "wrong-frame:11")

@@ -68,6 +68,7 @@ def test_cpu_time_counts_work_not_waiting(rows):
         assert cpu < wall - 0.5 * SLOW_S  # the sleep is wall time only
 
 
+@pytest.mark.slow
 def test_the_s1_experiment_times_the_split_where_it_runs_voxel_grid(tmp_path):
     from sslnbv.studies.experiment import BUDGETS, _split_timing
 

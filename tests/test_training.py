@@ -5,12 +5,14 @@ from __future__ import annotations
 import csv
 
 import numpy as np
+import pytest
 import torch
 
 from sslnbv.env.factory import CycleFactory
 from sslnbv.learning.config import ssl_config
 from sslnbv.learning.online import train_sslnbv
 
+pytestmark = pytest.mark.slow  # starts Ray / ROS, trains or runs a study: make check skips it
 
 def test_tiny_online_run_loss_falls(tmp_path, small_s1):
     factory = CycleFactory(small_s1, ("toy",))
