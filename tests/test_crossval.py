@@ -84,7 +84,7 @@ def test_a_rerun_with_more_folds_runs_only_the_new_fold(tmp_path, small_s1, toy_
         ran.clear()
     run_evaluation(two, "random", tmp_path / "fresh", config)
     assert _cycles(tmp_path / "grown" / "runs.csv") == _cycles(tmp_path / "fresh" / "runs.csv")
-    run_evaluation(two, "random", tmp_path / "grown", replace(config, seed=4),
+    run_evaluation(two, "random", tmp_path / "grown", replace(config, seed=4, overwrite=True),
                    progress=lambda: ran.append(1))
     assert len(ran) == 4  # another job: every fold afresh
 

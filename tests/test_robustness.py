@@ -102,7 +102,7 @@ def test_a_metre_mesh_read_as_mm_is_an_error_with_both_sizes(command, metre_obj,
     args = [a.format(tmp=tmp_path) for a in command]
     code, out = invoke(*args, metre_obj, "--units", "mm")
     assert_one_line_error(code, out, "yields no points", "x 0.00016 m", "workspace 0.7 x",
-                          "--units")
+                          "check units (m or mm)")
     assert not (tmp_path / "t" / "metrics.csv").exists()
     assert not (tmp_path / "e" / "summary.json").exists()
 
@@ -289,7 +289,7 @@ def test_a_weights_only_network_of_the_asked_run_is_kept_as_finished(shipped_run
 
 
 @pytest.mark.parametrize(("change", "needles"), [
-    (("--iterations", "3"), ("weights only", "trained 2 of the 3", "--init")),
+    (("--iterations", "3"), ("weights only", "trained 2 of the 3", "with init")),
     (("--iterations", "2", "--label", "count"),
      ("sslnbv (label 'share', plants toy)", "not the sslnbv (label 'count'")),
     (("--iterations", "2", "--plants", "T1"), ("plants toy)", "plants T1)")),
