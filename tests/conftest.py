@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+import sslnbv.cli.commands  # noqa: F401 - registers the commands
+from sslnbv.cli import app
 from sslnbv.env.cycle import ReconstructionCycle
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.world.ground_truth import ground_truth_cloud
@@ -68,3 +72,37 @@ def make_cycle(toy, toy_gt, small_s1):
         return ReconstructionCycle(SimulatedSource(toy, small_s1, place, rng, toy_gt), 10)
 
     return make
+
+
+# -- the command line, as a user meets it (test_robustness, test_reliability) ----------------
+runner = CliRunner()
+
+
+def invoke(*args: object) -> tuple[int, str]:
+    result = runner.invoke(app, [str(a) for a in args])
+    return result.exit_code, result.output
+
+
+def assert_one_line_error(code: int, out: str, *needles: str) -> None:
+    assert code == 2, out
+    lines = [line for line in out.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), out
+    for needle in needles:
+        assert needle in lines[0], out
+
+
+TRAIN = ("train", "--preset", "tiny", "--plants", "toy", "--iterations", "2")
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A finished tiny SSL-NBV run on the toy plant (S1's 33 views)."""
+    run = tmp_path_factory.mktemp("runs") / "run"
+    code, out = invoke(*TRAIN, "--out", run)
+    assert code == 0, out
+    return run
+
+
+@pytest.fixture
+def run_copy(tiny_run, tmp_path):
+    return shutil.copytree(tiny_run, tmp_path / "run")

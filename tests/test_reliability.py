@@ -11,25 +11,11 @@ import sys
 import pytest
 import trimesh
 
+from conftest import TRAIN, assert_one_line_error, invoke
 from sslnbv.learning.checkpoint import load_checkpoint
 from sslnbv.world.mesh import toy_plant
-from test_robustness import TRAIN, assert_one_line_error, invoke
 
 EVAL = ("evaluate", "--plants", "toy", "--workers", "1")
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    """A finished tiny SSL-NBV run on the toy plant (S1's 33 views)."""
-    run = tmp_path_factory.mktemp("runs") / "run"
-    code, out = invoke(*TRAIN, "--out", run)
-    assert code == 0, out
-    return run
-
-
-@pytest.fixture
-def run_copy(tiny_run, tmp_path):
-    return shutil.copytree(tiny_run, tmp_path / "run")
 
 
 @pytest.fixture(scope="module")

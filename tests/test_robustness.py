@@ -7,50 +7,15 @@ a run directory belongs to one process; nothing is silently replaced or left beh
 from __future__ import annotations
 
 import errno
-import shutil
 import subprocess
 import sys
 
 import pytest
 import trimesh
-from typer.testing import CliRunner
 
-import sslnbv.cli.commands  # noqa: F401 - registers the commands
-from sslnbv.cli import app
+from conftest import TRAIN, assert_one_line_error, invoke
 from sslnbv.learning.checkpoint import load_checkpoint
 from sslnbv.world.mesh import toy_plant
-
-runner = CliRunner()
-
-
-def invoke(*args: object) -> tuple[int, str]:
-    result = runner.invoke(app, [str(a) for a in args])
-    return result.exit_code, result.output
-
-
-def assert_one_line_error(code: int, out: str, *needles: str) -> None:
-    assert code == 2, out
-    lines = [line for line in out.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: "), out
-    for needle in needles:
-        assert needle in lines[0], out
-
-
-TRAIN = ("train", "--preset", "tiny", "--plants", "toy", "--iterations", "2")
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    """A finished tiny SSL-NBV run on the toy plant (S1's 33 views)."""
-    run = tmp_path_factory.mktemp("runs") / "run"
-    code, out = invoke(*TRAIN, "--out", run)
-    assert code == 0, out
-    return run
-
-
-@pytest.fixture
-def run_copy(tiny_run, tmp_path):
-    return shutil.copytree(tiny_run, tmp_path / "run")
 
 
 # -- 1. a run directory is owned by one process -------------------------------------------
