@@ -57,3 +57,4 @@ nav:
       - Experiment S2: results/s2.md
       - Experiment RW: results/rw.md
       - Ray: results/ray.md
+      - Minutes to competence: results/competence.md
