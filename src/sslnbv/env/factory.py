@@ -129,7 +129,7 @@ class CycleFactory:
         for plant in self.plants:
             source = self._probe(plant, placement)
             if not any(len(source.capture(v)) for v in range(len(source.candidates))):
-                if isinstance(source, SensorSource):
+                if self.sensor is not None and isinstance(source, SensorSource):
                     raise ValueError(self._no_sensor_points(source))
                 raise ValueError(self._no_points(plant, len(source.candidates)))
 
