@@ -146,6 +146,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.ray_support import Execution
 from sslnbv.studies import experiment
 from sslnbv.world.scenarios import get_scenario
 
@@ -155,8 +156,8 @@ world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120), plants=pl
 # the tiny budget with one baseline and the two learned methods: Figs. 8's stage included
 experiment.BUDGETS["tiny"] = replace(experiment.BUDGETS["tiny"], baselines=("random",),
                                      methods=("sslnbv", "pcnbv"))
-experiment.run_experiment("s1", Path(sys.argv[1]), "tiny", seed=3, workers=1,
-                          scenario=world)
+experiment.run_experiment("s1", Path(sys.argv[1]), "tiny", seed=3,
+                          execution=Execution(workers=1), scenario=world)
 """
 
 
