@@ -72,6 +72,10 @@ def master(rosmaster, tmp_path):
                 PYTHONPATH=os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]))
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Nodes:
     """The node processes of one test, stopped at its end."""
 
@@ -82,7 +86,10 @@ class Nodes:
               ) -> subprocess.Popen:
         cmd = list(program or (sys.executable, "-m", "sslnbv")) + list(args)
         log = open(self.log_dir / f"{name}.log", "w")  # noqa: SIM115 - closed with the process
-        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT)
+        # SIGINT as a terminal gives it: a test run in the background inherits it ignored,
+        # and `rosbag record` then dies in its own handler instead of closing the bag
+        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                preexec_fn=_default_sigint)
         self.procs.append((proc, log))
         return proc
 
