@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,3 +111,19 @@ def tiny_run(tmp_path_factory):
 @pytest.fixture
 def run_copy(tiny_run, tmp_path):
     return shutil.copytree(tiny_run, tmp_path / "run")
+
+
+@contextmanager
+def held_elsewhere(path: Path) -> Iterator[int]:
+    """``path`` held by another process (``files.held_directory``) while the block runs;
+    yields that process's pid."""
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys\nfrom sslnbv.files import held_directory\n"
+         f"with held_directory({str(path)!r}):\n    print('held', flush=True)\n"
+         "    sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        yield holder.pid
+    finally:
+        holder.communicate("")

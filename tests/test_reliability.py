@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 
 import pytest
 import trimesh
 
-from conftest import TRAIN, assert_one_line_error, invoke
+from conftest import TRAIN, assert_one_line_error, held_elsewhere, invoke
 from sslnbv.learning.checkpoint import load_checkpoint
 from sslnbv.world.mesh import toy_plant
 
@@ -91,17 +89,9 @@ def test_2_evaluate_refuses_to_mix_another_jobs_results(tmp_path, small_s1):
 # -- 3. evaluate holds its directory: two jobs cannot mix -----------------------------------
 def test_3_a_second_evaluate_into_a_held_directory_is_refused(tmp_path):
     out = tmp_path / "M"
-    holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys\nfrom sslnbv.files import held_directory\n"
-         f"with held_directory({str(out)!r}):\n    print('held', flush=True)\n"
-         "    sys.stdin.read()"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with held_elsewhere(out) as pid:
         code, text = invoke(*EVAL, "--planner", "random", "--reps", "1", "--out", out)
-    finally:
-        holder.communicate("")
-    assert_one_line_error(code, text, f"pid {holder.pid}", "in use")
+    assert_one_line_error(code, text, f"pid {pid}", "in use")
     assert not (out / "records.jsonl").exists()
 
 

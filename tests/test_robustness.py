@@ -7,13 +7,11 @@ a run directory belongs to one process; nothing is silently replaced or left beh
 from __future__ import annotations
 
 import errno
-import subprocess
-import sys
 
 import pytest
 import trimesh
 
-from conftest import TRAIN, assert_one_line_error, invoke
+from conftest import TRAIN, assert_one_line_error, held_elsewhere, invoke
 from sslnbv.learning.checkpoint import load_checkpoint
 from sslnbv.world.mesh import toy_plant
 
@@ -21,17 +19,9 @@ from sslnbv.world.mesh import toy_plant
 # -- 1. a run directory is owned by one process -------------------------------------------
 def test_a_second_train_into_a_held_run_dir_exits_2_naming_the_owner(tmp_path):
     run = tmp_path / "run"
-    holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time\nfrom sslnbv.files import held_directory\n"
-         f"with held_directory({str(run)!r}):\n    print('held', flush=True)\n"
-         "    sys.stdin.read()"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with held_elsewhere(run) as pid:
         code, out = invoke(*TRAIN, "--out", run)
-    finally:
-        holder.communicate("")
-    assert_one_line_error(code, out, f"pid {holder.pid}", "in use")
+    assert_one_line_error(code, out, f"pid {pid}", "in use")
     assert not (run / "metrics.csv").exists()
 
 
