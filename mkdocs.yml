@@ -56,5 +56,6 @@ nav:
       - Experiment S1: results/s1.md
       - Experiment S2: results/s2.md
       - Experiment RW: results/rw.md
+      - Adaptation to a new crop: results/adaptation.md
       - Ray: results/ray.md
       - Minutes to competence: results/competence.md
