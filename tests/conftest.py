@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 from typer.testing import CliRunner
 
 import sslnbv.cli.commands  # noqa: F401 - registers the commands
@@ -127,3 +128,12 @@ def held_elsewhere(path: Path) -> Iterator[int]:
         yield holder.pid
     finally:
         holder.communicate("")
+
+
+@pytest.fixture(scope="module")
+def metre_obj(tmp_path_factory):
+    """A toy plant 0.16 m tall written as an OBJ in metres (read as mm, it is tiny)."""
+    p = toy_plant(n_leaves=8, height_m=0.16, seed=3)
+    path = tmp_path_factory.mktemp("mesh") / "metre.obj"
+    trimesh.Trimesh(p.vertices, p.triangles, process=False).export(path)
+    return path

@@ -11,17 +11,8 @@ import trimesh
 
 from conftest import TRAIN, assert_one_line_error, held_elsewhere, invoke
 from sslnbv.learning.checkpoint import load_checkpoint
-from sslnbv.world.mesh import toy_plant
 
 EVAL = ("evaluate", "--plants", "toy", "--workers", "1")
-
-
-@pytest.fixture(scope="module")
-def metre_obj(tmp_path_factory):
-    p = toy_plant(n_leaves=8, height_m=0.16, seed=3)
-    path = tmp_path_factory.mktemp("mesh") / "metre.obj"
-    trimesh.Trimesh(p.vertices, p.triangles, process=False).export(path)
-    return path
 
 
 def _aside(run):

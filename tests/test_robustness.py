@@ -9,11 +9,9 @@ from __future__ import annotations
 import errno
 
 import pytest
-import trimesh
 
 from conftest import TRAIN, assert_one_line_error, held_elsewhere, invoke
 from sslnbv.learning.checkpoint import load_checkpoint
-from sslnbv.world.mesh import toy_plant
 
 
 # -- 1. a run directory is owned by one process -------------------------------------------
@@ -39,14 +37,6 @@ def test_train_refuses_a_run_dir_unless_resume_or_overwrite(run_copy):
 
 
 # -- 3. a plant that yields no points is an error before the run --------------------------
-@pytest.fixture(scope="module")
-def metre_obj(tmp_path_factory):
-    p = toy_plant(n_leaves=8, height_m=0.16, seed=3)
-    path = tmp_path_factory.mktemp("mesh") / "metre.obj"
-    trimesh.Trimesh(p.vertices, p.triangles, process=False).export(path)
-    return path
-
-
 @pytest.mark.parametrize("command", [
     ("scan", "--views", "0,11", "--plant"),
     ("evaluate", "--planner", "random", "--reps", "1", "--out", "{tmp}/e", "--plants"),
