@@ -111,7 +111,8 @@ def _same_network(a: Path, b: Path) -> None:
 
 
 def test_train_killed_three_times_ends_as_an_uninterrupted_run(tmp_path):
-    args = ("train", "--preset", "tiny", "--plants", "toy", "--iterations", "18", "--seed", "4")
+    # long enough that three kills, each up to 3 rows and 0.3 s past its mark, all land
+    args = ("train", "--preset", "tiny", "--plants", "toy", "--iterations", "90", "--seed", "4")
     ref = tmp_path / "ref"
     reference_s = _run(_cli(*args, "--out", ref))
     run = tmp_path / "run"
