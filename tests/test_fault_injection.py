@@ -129,7 +129,8 @@ def test_train_killed_three_times_ends_as_an_uninterrupted_run(tmp_path):
 
 
 def test_evaluate_killed_three_times_ends_as_an_uninterrupted_run(tmp_path):
-    args = ("evaluate", "--planner", "random", "--plants", "toy", "--reps", "10",
+    # enough cycles that three kills, each up to 3 records and 0.3 s past its mark, all land
+    args = ("evaluate", "--planner", "random", "--plants", "toy", "--reps", "30",
             "--workers", "1", "--seed", "5")
     ref = tmp_path / "ref"
     reference_s = _run(_cli(*args, "--out", ref))
@@ -138,7 +139,7 @@ def test_evaluate_killed_three_times_ends_as_an_uninterrupted_run(tmp_path):
     _kill_and_rerun(cmd, lambda: cmd, reference_s, np.random.default_rng(372),
                     lambda: _lines(out / "records.jsonl"))
     assert _cycles(ref / "runs.csv") == _cycles(out / "runs.csv")
-    assert len((out / "records.jsonl").read_text().splitlines()) == 1 + 10  # no duplicate
+    assert len((out / "records.jsonl").read_text().splitlines()) == 1 + 30  # no duplicate
 
 
 EXPERIMENT = """
