@@ -16,6 +16,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -74,6 +75,23 @@ def master(rosmaster, tmp_path):
 
 def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def wait_for_subscribers(uri: str, topics: tuple[str, ...], proc: subprocess.Popen,
+                         timeout_s: float = 120.0) -> None:
+    """Until the master lists a subscriber to each topic: a loaded machine can take longer
+    to start ``rosbag record`` than a tour takes to end."""
+    import xmlrpc.client
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        _, _, (_, subscriptions, _) = xmlrpc.client.ServerProxy(uri).getSystemState("/test")
+        subscribed = {topic for topic, nodes in subscriptions if nodes}
+        if set(topics) <= subscribed:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"nothing subscribed to {topics} within {timeout_s} s "
+                         f"(recorder {'ended' if proc.poll() is not None else 'running'})")
 
 
 class Nodes:
@@ -217,12 +235,18 @@ def test_recorded_bag_imports_to_the_in_process_views(nodes, tmp_path):
     """``rosbag record`` while the simulated robot visits every candidate, then
     ``import-bag`` and ``evaluate --dataset``: R and IG of the simulator's own cycle."""
     bag = tmp_path / "tour.bag"
-    rec = nodes.start("record", "record", "-O", str(bag), "/camera/depth/color/points",
-                      "/tf", "/tf_static", program=("rosbag",))
+    topics = ("/camera/depth/color/points", "/tf", "/tf_static")
+    rec = nodes.start("record", "record", "-O", str(bag), *topics, program=("rosbag",))
+    wait_for_subscribers(nodes.env["ROS_MASTER_URI"], topics, rec)
     nodes.run("sim", "ros-sim", "--scenario", "rw", "--plant", "RT1", "--seed", "7",
               "--tour", *SIM_QUIET)
     rec.send_signal(signal.SIGINT)
     rec.wait(20)
+    # the `rosbag` wrapper returns at once on SIGINT, while its `record` child is still
+    # closing the bag and renaming `tour.bag.active` to `tour.bag`
+    deadline = time.monotonic() + 30.0
+    while not bag.is_file() and time.monotonic() < deadline:
+        time.sleep(0.1)
     assert bag.is_file(), nodes.log("record")
     views = tmp_path / "views.json"
     from sslnbv.world.scenarios import write_views_file

@@ -46,6 +46,8 @@ FAULTS = ("ignore", "unreachable", "no-tf", "late-tf", "wrong-frame")
 """What can go wrong at a goal: never answered, refused, clouds without a transform, the
 transform ``late_tf_s`` after its cloud, clouds in ``camera_link`` instead of the optical
 frame."""
+TOUR_WAIT_S = 30.0
+"""How long `--tour` waits for a subscriber to clouds (a recorder) before it gives up."""
 
 
 @dataclass(frozen=True)
@@ -202,8 +204,12 @@ class SimRobotNode:
 
     def _tour(self) -> None:
         """Each candidate once, one cloud each, after a subscriber to clouds appeared."""
-        deadline = time.monotonic() + 30.0
-        while self._cloud.get_num_connections() == 0 and time.monotonic() < deadline:
+        deadline = time.monotonic() + TOUR_WAIT_S
+        while self._cloud.get_num_connections() == 0:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no subscriber to {self._cloud.resolved_name} within "
+                                   f"{TOUR_WAIT_S:.0f} s: start the recorder (`rosbag record "
+                                   "...`) before `ros-sim --tour`")
             time.sleep(0.05)
         time.sleep(0.5)  # let the recorder subscribe to /tf and /tf_static as well
         for k, pose in enumerate(self.world.scenario.candidates()):
