@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# S2 online adaptation (docs/results/adaptation.md): the shipped S1 network fine-tuned with
+# SSL-NBV on each fold's two training peppers; each snapshot, the start network and the
+# baselines scored on the same 50 cycles of the fold's test pepper; the fine-tuned networks
+# scored on S1 fold 1's tomatoes (forgetting). Resumable by stage: rerun after a stop; a
+# finished stage is skipped, a stopped training continues from its last checkpoint, a
+# stopped evaluation from its journal.
+#   scripts/adaptation.sh train FOLD [T]        fine-tune, a snapshot every 1,000 motions
+#   scripts/adaptation.sh eval FOLD K [K ...]   score snapshots K (and the references)
+#   scripts/adaptation.sh forget FOLD K         snapshot K on S1 fold 1 beside its start
+#   scripts/adaptation.sh all FOLD [T]          the three, in order
+# OUT (default runs/adapt) holds the runs, SSLNBV is the command (default .venv/bin/sslnbv),
+# WORKERS the evaluation processes (default 0: all cores).
+set -euo pipefail
+OUT=${OUT:-runs/adapt}; SSLNBV=${SSLNBV:-.venv/bin/sslnbv}
+stage=$1; fold=$2; shift 2
+run=$OUT/train/s2-fold$fold-log_count
+
+train() {  # T
+  local T=$1 resume=()
+  [ -f "$run/checkpoint-$T.pt" ] && return
+  [ -f "$run/checkpoint.pt" ] && resume=(--resume)
+  $SSLNBV train --method sslnbv --scenario s2 --fold "$fold" --preset fast --iterations "$T" \
+    --init s1-fold1 --label log_count --seed 0 --set "snapshot_at=$(seq -s, 1000 1000 "$T")" \
+    "${resume[@]}" --out "$run"
+}
+
+score() {  # planner name, on scenario $2, fold $3
+  $SSLNBV evaluate --scenario "$2" --folds "$3" --reps 50 --seed 0 --planner "$1" --workers "${WORKERS:-0}" --out "$4"
+}
+
+evaluate() {  # K ...
+  local o=$OUT/eval/s2-fold$fold k
+  score sslnbv@s1-fold1 s2 "$fold" "$o/start"
+  score predefined s2 "$fold" "$o/predefined"
+  score random s2 "$fold" "$o/random"
+  for k in "$@"; do score "sslnbv@$run/checkpoint-$k.pt" s2 "$fold" "$o/ft-$k"; done
+}
+
+forget() {  # K: S1 fold 1's test tomatoes (T3, T8), never seen by the start network
+  score sslnbv@s1-fold1 s1 1 "$OUT/eval/s1-fold1/start"
+  score "sslnbv@$run/checkpoint-$1.pt" s1 1 "$OUT/eval/s1-fold1/ft-s2-fold$fold-$1"
+}
+
+case $stage in
+  train) train "${1:-3000}" ;;
+  eval) evaluate "$@" ;;
+  forget) forget "$1" ;;
+  all) T=${1:-3000}; train "$T"; evaluate $(seq 1000 1000 "$T"); forget "$T" ;;
+  *) echo "usage: $0 train|eval|forget|all FOLD ..." >&2; exit 2 ;;
+esac
