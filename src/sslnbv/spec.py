@@ -134,6 +134,19 @@ def floats(text: str) -> tuple[float, ...]:
                          f"{text!r}") from None
 
 
+def organ_weights(text: str) -> dict[str, float]:
+    """``fruit=5,flower=2`` -> ``{"fruit": 5.0, "flower": 2.0}``."""
+    weights = {}
+    for item in items(text):
+        organ, _, value = item.partition("=")
+        try:
+            weights[organ.strip()] = float(value)
+        except ValueError:
+            raise ValueError(f"organ weights are ORGAN=WEIGHT pairs, e.g. fruit=5,flower=2; "
+                             f"got {item!r}") from None
+    return weights
+
+
 @functools.cache
 def field_help(cls: type) -> dict[str, str]:
     """The docstring under each field of dataclass ``cls`` (and of its bases), one

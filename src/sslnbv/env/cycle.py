@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.metrics import (
+    TARGET_LABELS,
     ViewNovelty,
     count_scale,
     get_label,
@@ -27,6 +28,13 @@ from sslnbv.geometry.metrics import (
 from sslnbv.geometry.path import path_lengths_m
 from sslnbv.geometry.pose import Pose
 from sslnbv.world.mesh import ORGANS
+from sslnbv.world.segmenter import (
+    UNKNOWN,
+    Capture,
+    Segmenter,
+    SimulatedSegmenter,
+    segment_capture,
+)
 from sslnbv.world.sources import ViewSource
 
 log = logging.getLogger(__name__)
@@ -35,8 +43,8 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class Observation:
     """One captured view: its candidate index, camera pose and cloud P^c, and the organ
-    (index into :data:`~sslnbv.world.mesh.ORGANS`) of each point where the source knows
-    them (a simulated segmentation, see :meth:`ReconstructionCycle.segmentation`)."""
+    (index into :data:`~sslnbv.world.mesh.ORGANS`, or UNKNOWN) of each point where the
+    cycle's segmenter labels them (:meth:`ReconstructionCycle.segmentation`)."""
 
     view: int
     pose: Pose
@@ -104,20 +112,32 @@ class ReconstructionCycle:
     """A plant reconstruction cycle over a :class:`ViewSource`.
 
     ``label`` names the IG label (:data:`sslnbv.geometry.metrics.LABELS`) the cycle
-    measures for every view, besides the paper's Eq. 2 IG. ``organ_weights`` (organ name
-    to weight, others 1) weights each point of a capture by its organ in that label,
-    where the source knows the organs (ours: a label that favours, say, the fruit).
+    measures for every view, besides the paper's Eq. 2 IG. The organs of a capture's
+    points, as ``segmenter`` labels them (:mod:`sslnbv.world.segmenter`; default the
+    simulator's perfect labels), enter that label and nothing else: ``organ_weights``
+    (organ name to weight, others and unknown points 1) weights each point by its organ
+    (ours: a label that favours, say, the fruit), and ``target`` names the organ of a
+    target label's region of interest (``roi``, SSL-Semantic-NBV's). ``segment_seed``
+    seeds the segmenter's generator of each view.
 
     A source may offer ``ground_truth_organs()``, the organ of each point of P^o: R is
-    then also measured per organ, and captures are segmented by it.
+    then also measured per organ, and the simulated segmenter labels each captured point
+    with the organ of its nearest P^o point.
     """
 
     def __init__(self, source: ViewSource, n_views: int, label: str = "share",
-                 organ_weights: dict[str, float] | None = None) -> None:
+                 organ_weights: dict[str, float] | None = None, target: str | None = None,
+                 segmenter: Segmenter | None = None, segment_seed: int = 0) -> None:
         self.source = source
         self.n_views = n_views
         self.label = label
         self._label_fn = get_label(label)
+        self.target = target
+        self._target = target_index(target, label)
+        self.segmenter = segmenter or SimulatedSegmenter()
+        self._segment_seed = segment_seed
+        if getattr(self.segmenter, "uses_depth", False) and hasattr(source, "keep_frames"):
+            source.keep_frames = True
         self._count_scale = count_scale(source.delta_m)
         gt = source.ground_truth()
         self.ground_truth = None if gt is None or len(gt) == 0 else gt
@@ -202,7 +222,7 @@ class ReconstructionCycle:
         s.visited[view] = True
         s.history.append(view)
         s.observations.append(Observation(view, self.candidates[view], novelty.cloud,
-                                          cache(partial(self._segment, novelty.cloud))))
+                                          cache(partial(self._segment, view, novelty.cloud))))
         self._acc_tree = None  # P^a changed: rebuild lazily
         del self._novel[view]
         if len(fresh):
@@ -228,16 +248,26 @@ class ReconstructionCycle:
                     float(self._covered[mine].mean()))
 
     def segmentation(self, view: int) -> np.ndarray | None:
-        """Organ of each point of P^c at ``view``, or None where the ground truth carries
-        no organs: that of its nearest P^o point, a perfect segmentation simulated."""
+        """Organ of each point of P^c at ``view`` as the segmenter labels it (an index
+        into ORGANS, or UNKNOWN), or None where it cannot label this capture (the
+        simulated segmenter, where the ground truth carries no organs)."""
         if view not in self._segments:
-            self._segments[view] = self._segment(self.capture(view))
+            self._segments[view] = self._segment(view, self.capture(view))
         return self._segments[view]
 
-    def _segment(self, cloud: np.ndarray) -> np.ndarray | None:
+    def _segment(self, view: int, cloud: np.ndarray) -> np.ndarray | None:
+        """The segmenter's organ of each point of ``cloud``, captured at ``view``. Fixed
+        per cycle object, so a kept :class:`Observation` may call it after the cycle
+        moved on."""
+        frame = getattr(self.source, "frame", None)
+        capture = Capture(cloud, frame(view) if frame is not None else None,
+                          self._true_organs(cloud),
+                          np.random.default_rng([self._segment_seed, view]))
+        return segment_capture(self.segmenter, capture)
+
+    def _true_organs(self, cloud: np.ndarray) -> np.ndarray | None:
         """Organ of each point of ``cloud``: that of its nearest P^o point (None where the
-        ground truth carries no organs). Fixed per cycle object, so a kept
-        :class:`Observation` may call it after the cycle moved on."""
+        ground truth carries no organs); the simulated segmenter's truth."""
         if self.ground_truth_organs is None or self._gt_tree is None:
             return None
         nearest = self._gt_tree.query(cloud, k=1)[1] if len(cloud) else np.zeros(0, dtype=int)
@@ -305,12 +335,21 @@ class ReconstructionCycle:
 
     def _label_of(self, novelty: ViewNovelty, view: int) -> float:
         """The cycle's label of ``view``'s ``novelty``, its points weighted by organ where
-        the cycle has ``organ_weights`` and the capture a segmentation (Eq. 2's ``ig``
-        never is)."""
-        organs = None if self._weights is None else self.segmentation(view)
-        if organs is not None and self._weights is not None:
-            novelty = replace(novelty, weights=self._weights[organs])
+        the cycle has ``organ_weights``, and its target organ's points marked where it has
+        a ``target``, both by the segmenter's labels (Eq. 2's ``ig`` never is)."""
+        if self._weights is not None or self._target is not None:
+            novelty = self._with_organs(novelty, self.segmentation(view))
         return self._label_fn(novelty)
+
+    def _with_organs(self, novelty: ViewNovelty, organs: np.ndarray | None) -> ViewNovelty:
+        """``novelty`` with the weights and the region of interest of ``organs``, the
+        segmenter's labels of its points (unchanged where there are none)."""
+        if organs is None:
+            return novelty
+        weights = None if self._weights is None else np.where(
+            organs == UNKNOWN, 1.0, self._weights[organs])
+        roi = None if self._target is None else organs == self._target
+        return replace(novelty, weights=weights, roi=roi)
 
     def candidate_ig(self, view: int) -> float:
         """True Eq. (2) IG of ``view`` against the current P^a (captures, does not fuse)."""
@@ -378,6 +417,24 @@ class ReconstructionCycle:
             raise ValueError(f"view {view} out of range: {self.n_candidates} candidates")
         if self.state.visited[view]:
             raise ValueError(f"view {view} was already visited in this cycle")
+
+
+def target_index(target: str | None, label: str) -> int | None:
+    """The index in ORGANS of the ``target`` organ of a cycle measuring ``label``.
+
+    Raises
+    ------
+    ValueError
+        For an organ not in ORGANS, or a target label (``roi``) without a target.
+    """
+    if target is None:
+        if label in TARGET_LABELS:
+            raise ValueError(f"the {label} label counts the new points of a target organ: "
+                             f"give a target (one of {', '.join(ORGANS)}), e.g. fruit")
+        return None
+    if target not in ORGANS:
+        raise ValueError(f"unknown target organ {target!r}; organs: {', '.join(ORGANS)}")
+    return ORGANS.index(target)
 
 
 def organ_weight_table(weights: dict[str, float] | None) -> np.ndarray | None:

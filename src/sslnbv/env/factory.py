@@ -7,15 +7,16 @@ from pathlib import Path
 
 import numpy as np
 
-from sslnbv.env.cycle import CycleState, ReconstructionCycle, organ_weight_table
+from sslnbv.env.cycle import CycleState, ReconstructionCycle, organ_weight_table, target_index
 from sslnbv.geometry.metrics import get_label
 from sslnbv.spec import Spec, floats, ints, option
 from sslnbv.world.ground_truth import ground_truth_cloud, ground_truth_organs
-from sslnbv.world.mesh import PlantMesh
+from sslnbv.world.mesh import ORGANS, PlantMesh
 from sslnbv.world.meshfile import UNIT_SCALE_M
 from sslnbv.world.plants import plant_label
 from sslnbv.world.robot import Sensor, SensorSource, load_sensor
 from sslnbv.world.scenarios import Placement, Scenario
+from sslnbv.world.segmenter import Segmentation, Segmenter, load_segmenter
 from sslnbv.world.sources import DatasetSource, SimulatedSource, ViewSource
 
 
@@ -35,8 +36,9 @@ class CycleFactory:
     from pre-collected captures instead of being simulated; with ``sensor`` set (a driver
     of :mod:`sslnbv.world.robot` or its ``module:factory`` spec) they are captured by it.
     ``label`` is the IG label its cycles measure (:data:`sslnbv.geometry.metrics.LABELS`),
-    ``organ_weights`` how it weights a point by organ
-    (:class:`~sslnbv.env.cycle.ReconstructionCycle`).
+    ``organ_weights`` how it weights a point by organ, ``target`` the organ a target
+    label counts, and ``segmentation`` which segmenter labels the organs of the captures
+    for both (:class:`~sslnbv.env.cycle.ReconstructionCycle`).
     """
 
     scenario: Scenario
@@ -46,6 +48,9 @@ class CycleFactory:
     label: str = "share"
     sensor: Sensor | str | None = None
     organ_weights: dict[str, float] | None = None
+    target: str | None = None
+    segmentation: Segmentation = field(default_factory=Segmentation)
+    _segmenter: Segmenter | None = field(default=None, repr=False)
     _meshes: dict[str, PlantMesh] = field(default_factory=dict, repr=False)
     _ground_truths: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict,
                                                                      repr=False)
@@ -58,11 +63,26 @@ class CycleFactory:
                              f"{self.units!r}")
         get_label(self.label)  # an unknown label fails here, before any plant is built
         organ_weight_table(self.organ_weights)  # and so does an unknown organ
-        if self.units is not None and self.units not in UNIT_SCALE_M:
-            raise ValueError(f"units must be one of {', '.join(UNIT_SCALE_M)}, got "
-                             f"{self.units!r}")
+        target_index(self.target, self.label)  # and a target label without a target
         if isinstance(self.sensor, str):
             self.sensor = load_sensor(self.sensor, self.scenario)
+        self.segmenter()  # a plug-in that does not load fails here
+
+    def __getstate__(self) -> dict:
+        """Pickled for worker processes without the loaded segmenter: a plug-in's class
+        need not pickle, each process loads its own (:meth:`segmenter`)."""
+        return {**self.__dict__, "_segmenter": None}
+
+    def segmenter(self) -> Segmenter:
+        """The segmenter of :attr:`segmentation`, loaded once per process."""
+        if self._segmenter is None:
+            self._segmenter = load_segmenter(self.segmentation, self.scenario, self.target)
+        return self._segmenter
+
+    def _cycle(self, source: ViewSource, segment_seed: int = 0) -> ReconstructionCycle:
+        return ReconstructionCycle(source, self.scenario.n_views, self.label,
+                                   self.organ_weights, self.target, self.segmenter(),
+                                   segment_seed)
 
     def __call__(self, rng: np.random.Generator) -> ReconstructionCycle:
         plant = str(rng.choice(self.plants))
@@ -73,9 +93,10 @@ class CycleFactory:
 
     def simulate(self, plant: str, placement, rng: np.random.Generator) -> ReconstructionCycle:
         """A cycle of ``plant`` at ``placement`` (a :class:`Placement`): simulated, or on
-        the sensor where one is plugged in."""
-        return ReconstructionCycle(self.source(plant, placement, rng), self.scenario.n_views,
-                                   self.label, self.organ_weights)
+        the sensor where one is plugged in. The segmenter's generator is spawned from
+        ``rng``, leaving its draws (the sensor's noise) as they were."""
+        seed = int(rng.spawn(1)[0].integers(2**63))
+        return self._cycle(self.source(plant, placement, rng), seed)
 
     def source(self, plant: str, placement, rng: np.random.Generator) -> ViewSource:
         if self.sensor is not None:
@@ -93,8 +114,7 @@ class CycleFactory:
 
     def replay(self, plant: str, placement: str) -> ReconstructionCycle:
         assert self.dataset is not None
-        source = DatasetSource(self.dataset, plant, placement, self.scenario)
-        return ReconstructionCycle(source, self.scenario.n_views, self.label, self.organ_weights)
+        return self._cycle(DatasetSource(self.dataset, plant, placement, self.scenario))
 
     def mesh(self, plant: str) -> PlantMesh:
         if plant not in self._meshes:
@@ -131,12 +151,35 @@ class CycleFactory:
         plant outside the workspace, a camera that sees nothing. Simulated at
         ``placement`` (default: the nominal one), or the first pose of the dataset; the
         views are captured until one sees points."""
+        carried: dict[str, set[str]] = {}
         for plant in self.plants:
             source = self._probe(plant, placement)
-            if not any(len(source.capture(v)) for v in range(len(source.candidates))):
+            seen = [v for v in range(len(source.candidates)) if len(source.capture(v))][:1]
+            if not seen:
                 if self.sensor is not None and isinstance(source, SensorSource):
                     raise ValueError(self._no_sensor_points(source))
                 raise ValueError(self._no_points(plant, len(source.candidates)))
+            if self.target is not None:
+                carried[plant] = self._check_segmentable(plant, source, seen[0])
+        if carried and not any(self.target in organs for organs in carried.values()):
+            have = sorted({o for organs in carried.values() for o in organs}, key=ORGANS.index)
+            raise ValueError(f"target organ {self.target}: none of the plants "
+                             f"{', '.join(self.plants)} carries it (they carry "
+                             f"{', '.join(have)}): target one of those, or choose plants "
+                             f"with {self.target}")
+
+    def _check_segmentable(self, plant: str, source: ViewSource, view: int) -> set[str]:
+        """The organs ``plant``'s ground truth carries (every organ where it is unknown),
+        after checking that the segmenter labels a capture of ``source`` at ``view``."""
+        cycle = self._cycle(source)
+        if cycle.segmentation(view) is None:
+            raise ValueError(f"target organ {self.target}: segmenter "
+                             f"{self.segmentation.segmenter} cannot label the captures of "
+                             f"{plant} (the simulated one knows the organs of simulated "
+                             f"plants only, not of a dataset's or a sensor's): plug in a "
+                             f"model (segmenter module:factory, docs: semantic.md)")
+        organs = cycle.ground_truth_organs
+        return set(ORGANS) if organs is None else {ORGANS[k] for k in np.unique(organs)}
 
     @staticmethod
     def _no_sensor_points(source: SensorSource) -> str:

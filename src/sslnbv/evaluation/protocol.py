@@ -9,23 +9,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from sslnbv.ray_support import Execution
-from sslnbv.spec import Spec, ints, items, option
+from sslnbv.spec import Spec, ints, items, option, organ_weights
 
 if TYPE_CHECKING:
     from sslnbv.evaluation.harness import StopRule
-
-
-def organ_weights(text: str) -> dict[str, float]:
-    """``fruit=5,flower=2`` -> ``{"fruit": 5.0, "flower": 2.0}``."""
-    weights = {}
-    for item in items(text):
-        organ, _, value = item.partition("=")
-        try:
-            weights[organ.strip()] = float(value)
-        except ValueError:
-            raise ValueError(f"organ weights are ORGAN=WEIGHT pairs, e.g. fruit=5,flower=2; "
-                             f"got {item!r}") from None
-    return weights
 
 
 @dataclass(frozen=True)

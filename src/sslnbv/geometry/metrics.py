@@ -139,6 +139,9 @@ class ViewNovelty:
     weights : (n,) float or None
         Weight of each point of ``cloud`` (ours: by organ, see
         :class:`~sslnbv.env.cycle.ReconstructionCycle`); None: every point counts 1.
+    roi : (n,) bool or None
+        Which points of ``cloud`` a segmenter labels as the target organ, the region of
+        interest (:mod:`sslnbv.world.segmenter`); None where the cycle has no target.
     """
 
     cloud: np.ndarray
@@ -146,6 +149,7 @@ class ViewNovelty:
     n_accumulated: int
     count_scale: float
     weights: np.ndarray | None = None
+    roi: np.ndarray | None = None
 
     @property
     def n_new(self) -> int:
@@ -158,6 +162,22 @@ class ViewNovelty:
         return float(self.n_new if self.weights is None else self.weights[self.new].sum())
 
     @property
+    def new_roi_weight(self) -> float:
+        """The weighted |P^n_roi|: the new points the segmenter labels as the target.
+
+        Raises
+        ------
+        ValueError
+            Where the capture has no target organ's labels (``roi`` is None).
+        """
+        if self.roi is None:
+            raise ValueError("this label counts the target organ's new points: give the "
+                             "cycle a target organ (target, e.g. fruit)")
+        mine = self.new & self.roi
+        return float(np.count_nonzero(mine) if self.weights is None
+                     else self.weights[mine].sum())
+
+    @property
     def total_weight(self) -> float:
         """The weighted |P^c_{t+1}| (|P^c| unweighted)."""
         return float(len(self.new) if self.weights is None else self.weights.sum())
@@ -166,13 +186,18 @@ class ViewNovelty:
 Label: TypeAlias = Callable[[ViewNovelty], float]
 LABELS: dict[str, Label] = {}
 """Registered IG labels by name (:func:`register_label`)."""
+TARGET_LABELS: set[str] = set()
+"""The labels that read ``ViewNovelty.roi``: a cycle measuring one needs a target organ."""
 
 
-def register_label(name: str) -> Callable[[Label], Label]:
-    """Decorator: make a label available by ``name`` (``SSLConfig.label``, ``--label``)."""
+def register_label(name: str, target: bool = False) -> Callable[[Label], Label]:
+    """Decorator: make a label available by ``name`` (``SSLConfig.label``, ``--label``);
+    ``target``: it counts the target organ's points (:attr:`ViewNovelty.roi`)."""
 
     def wrap(fn: Label) -> Label:
         LABELS[name] = fn
+        if target:
+            TARGET_LABELS.add(name)
         return fn
 
     return wrap
@@ -213,3 +238,13 @@ def growth(v: ViewNovelty) -> float:
     ``count`` does at a given step and needs no scale."""
     total = v.n_accumulated + v.new_weight
     return v.new_weight / total if total else 0.0
+
+
+@register_label("roi", target=True)
+def roi(v: ViewNovelty) -> float:
+    """The ROI label of SSL-Semantic-NBV (the authors' semantic follow-up of SSL-NBV):
+    ``log(1 + |P^n_roi|) + log(1 + |P^n|) / 10``, where P^n_roi are the new points a
+    segmenter labels as the target organ. The target's new points lead; the whole
+    plant's break ties, a tenth as strong. Unbounded (about 10 for 20,000 new target
+    points), where ``log_count`` is scaled to [0, ~1]."""
+    return math.log1p(v.new_roi_weight) + math.log1p(v.new_weight) / 10

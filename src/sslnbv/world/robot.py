@@ -49,11 +49,14 @@ class DriverError(ValueError):
     error: the fix is in the driver, not in sslnbv)."""
 
 
-def driver_error(who: str, during: str, err: BaseException) -> DriverError:
-    """The one-line error of plug-in ``who`` failing ``during`` with ``err``."""
+def driver_error(who: str, during: str, err: BaseException, kind: str = "sensor"
+                 ) -> DriverError:
+    """The one-line error of ``kind`` plug-in ``who`` failing ``during`` with ``err``."""
     first = next((line for line in str(err).splitlines() if line.strip()), "")
-    return DriverError(f"sensor plug-in {who} failed in {during}: {type(err).__name__}"
-                       + (f": {first}" if first else "") + " (the driver's error, not sslnbv's)")
+    owner = "driver" if kind == "sensor" else kind
+    return DriverError(f"{kind} plug-in {who} failed in {during}: {type(err).__name__}"
+                       + (f": {first}" if first else "") + f" (the {owner}'s error, not "
+                       "sslnbv's)")
 
 
 @runtime_checkable
@@ -111,6 +114,9 @@ class SensorSource:
         self.grid_shape = scenario.grid_for(self.candidates)
         self.processing = scenario.processing
         self._cache: dict[int, np.ndarray] = {}
+        self.keep_frames = False
+        """Keep each capture's depth image (:meth:`frame`), for a segmenter that reads it."""
+        self._frames: dict[int, DepthFrame] = {}
         self.failures: list[str] = []
         """The capture errors of this cycle (each a dropped frame)."""
         seed = getattr(driver, "seed_cycle", None)
@@ -136,10 +142,16 @@ class SensorSource:
 
     def capture(self, view: int) -> np.ndarray:
         if view not in self._cache:
-            self._cache[view] = self._capture_now(self.candidates[view])
+            self._cache[view] = self._capture_now(view)
         return self._cache[view]
 
-    def _capture_now(self, pose: Pose) -> np.ndarray:
+    def frame(self, view: int) -> DepthFrame | None:
+        """The depth image of the capture at ``view``, where the driver gave one and
+        :attr:`keep_frames` is set."""
+        return self._frames.get(view)
+
+    def _capture_now(self, view: int) -> np.ndarray:
+        pose = self.candidates[view]
         try:
             self._call("move_to()", self.driver.move_to, pose)
             raw = self._call("capture()", self.driver.capture)
@@ -147,6 +159,8 @@ class SensorSource:
             log.warning("capture at %s failed (%s): an empty view", pose.to_list(), err)
             self.failures.append(f"{type(err).__name__}: {err}")
             return np.zeros((0, 3))
+        if self.keep_frames and isinstance(raw, DepthFrame):
+            self._frames[view] = raw
         try:
             points, origin = world_points(raw, pose)
         except (TypeError, ValueError) as err:
@@ -171,25 +185,10 @@ class SensorSource:
 def load_sensor(spec: str, scenario: Scenario) -> Sensor:
     """The driver made by ``factory(scenario)`` of ``spec``, ``module:factory`` (an
     importable module) or ``path/to/file.py:factory``."""
-    module_name, sep, attr = spec.rpartition(":")
-    if not sep or not module_name or not attr:
-        raise ValueError(f"sensor {spec!r}: expected module:factory or file.py:factory")
-    try:
-        module = _import_user_module(module_name)
-    except (OSError, ValueError):
-        raise
-    except Exception as err:  # noqa: BLE001 - a syntax error, or whatever its code raises
-        raise driver_error(spec, f"loading {module_name}", err) from err
-    factory = getattr(module, attr, None)
-    if not callable(factory):
-        raise ValueError(f"sensor {spec!r}: {module_name} has no function {attr!r}")
-    try:
-        driver = factory(scenario)
-    except Exception as err:  # noqa: BLE001
-        raise driver_error(spec, f"{attr}(scenario)", err) from err
+    driver = load_plugin(spec, "sensor", scenario)
     if not isinstance(driver, Sensor):
-        raise ValueError(f"sensor {spec!r}: {attr}() returned {type(driver).__name__}, "
-                         "which lacks move_to(pose) and capture()")
+        raise ValueError(f"sensor {spec!r}: {spec.rpartition(':')[2]}() returned "
+                         f"{type(driver).__name__}, which lacks move_to(pose) and capture()")
     try:  # named in its errors
         setattr(driver, "plugin", spec)  # noqa: B010 - the Sensor protocol has no plugin
     except AttributeError:
@@ -197,11 +196,33 @@ def load_sensor(spec: str, scenario: Scenario) -> Sensor:
     return driver
 
 
-def _import_user_module(name: str) -> Any:
+def load_plugin(spec: str, kind: str, scenario: Scenario) -> Any:
+    """What ``factory(scenario)`` of ``spec`` returns, ``module:factory`` (an importable
+    module) or ``path/to/file.py:factory``: a ``kind`` plug-in (``sensor``,
+    ``segmenter``), whose own errors are reported as its (:func:`driver_error`)."""
+    module_name, sep, attr = spec.rpartition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"{kind} {spec!r}: expected module:factory or file.py:factory")
+    try:
+        module = _import_user_module(module_name, kind)
+    except (OSError, ValueError):
+        raise
+    except Exception as err:  # noqa: BLE001 - a syntax error, or whatever its code raises
+        raise driver_error(spec, f"loading {module_name}", err, kind) from err
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ValueError(f"{kind} {spec!r}: {module_name} has no function {attr!r}")
+    try:
+        return factory(scenario)
+    except Exception as err:  # noqa: BLE001
+        raise driver_error(spec, f"{attr}(scenario)", err, kind) from err
+
+
+def _import_user_module(name: str, kind: str) -> Any:
     if name.endswith(".py"):
         path = Path(name)
         if not path.is_file():
-            raise FileNotFoundError(f"sensor: no such file {path}")
+            raise FileNotFoundError(f"{kind}: no such file {path}")
         spec = importlib.util.spec_from_file_location(path.stem, path)
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)
@@ -210,5 +231,5 @@ def _import_user_module(name: str) -> Any:
     try:
         return importlib.import_module(name)
     except ModuleNotFoundError as err:
-        raise ValueError(f"sensor: cannot import {name!r} ({err}); give a file path "
-                         "(my_robot.py:factory) or put the module on PYTHONPATH") from None
+        raise ValueError(f"{kind}: cannot import {name!r} ({err}); give a file path "
+                         f"(my_{kind}.py:factory) or put the module on PYTHONPATH") from None
