@@ -131,8 +131,25 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
 
     ``column`` compares another curve of ``runs.csv`` instead of R, over the cycles where
     it has values in every directory (an organ's R, ``recon_ratio_fruit``: the cycles
-    whose plant has fruit); travel is then left out.
+    whose plant has fruit); travel is then left out. Where every directory evaluated
+    the same target organ (``summary.json``'s ``target``), each row of R also holds
+    ``target``: that organ's R compared the same way, over the cycles that have it.
     """
+    summaries = load_summaries([first_fold_dir(d) for d in dirs])
+    names = names or [s.get("label") or s["planner"] for s in summaries]
+    rows = _rows(dirs, names, against, folds, column)
+    targets = {s.get("target") for s in summaries}
+    if column == "recon_ratio" and len(targets) == 1 and None not in targets:
+        organ = str(targets.pop())
+        for row, target in zip(rows, _rows(dirs, names, against, folds,
+                                           f"recon_ratio_{organ}"), strict=True):
+            row["target"] = {"organ": organ, **target}
+    return rows
+
+
+def _rows(dirs: list[Path], names: list[str], against: int, folds: list[int] | None,
+          column: str) -> list[dict]:
+    """The rows of :func:`comparison_rows` without their target organ's."""
     curves = paired_curves(dirs, folds, column)
     found = travel(dirs, folds, against) if column == "recon_ratio" else None
     if column != "recon_ratio":
@@ -140,8 +157,6 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
         if not known.any():
             raise ValueError(f"no cycle has values of {column} in every directory")
         curves = [c[known] for c in curves]
-    names = names or [s.get("label") or s["planner"] for s in
-                      load_summaries([first_fold_dir(d) for d in dirs])]
     moves: list[dict | None] = [None] * len(dirs) if found is None else list(found)
     rows = []
     for name, c, move in zip(names, curves, moves, strict=True):
@@ -157,9 +172,13 @@ def comparison_markdown(rows: list[dict], against_name: str, what: str = "R",
     ``what`` names the compared curve, ``columns``: keys of the rows shown first (a
     sweep's scenario, seed, ...)."""
     views = "/".join(str(v) for v in REPORT_VIEWS)
+    organ = rows[0]["target"]["organ"] if rows and rows[0].get("target") else None
+    more = "" if organ is None else (f" {organ}: views to 0.8 / 0.9, AUC | {against_name} - "
+                                     f"planner: {organ} AUC, p |")
     lines = [f"| {''.join(f'{c} | ' for c in columns)}planner | {what} after {views} views | "
              f"views to 0.8 / 0.9 | AUC | {against_name} - planner: AUC (95 % CI), p | "
-             "R(final), p | views used, distance (m), p |", "|---" * (7 + len(columns)) + "|"]
+             f"R(final), p | views used, distance (m), p |{more}",
+             "|---" * (7 + len(columns) + (organ is not None) * 2) + "|"]
     for row in rows:
         lead = "".join(f"{row[c]} | " for c in columns)
         s, p, move = row["summary"], row["paired"], row.get("travel")
@@ -172,9 +191,17 @@ def comparison_markdown(rows: list[dict], against_name: str, what: str = "R",
             "" if p is None else f", p = {move['p_distance']:.2g}")
         lines.append(f"| {lead}{row['name']} | {at} | {views_to_text(s, 0.8)} / "
                      f"{views_to_text(s, 0.9)} | {s['auc']:.3f} | {diff[0]} | {diff[1]} | "
-                     f"{used} |")
+                     f"{used} |" + (_target_cells(row["target"]) if organ else ""))
     return "\n".join(lines) + "\n\nDifferences are paired over the same cycles; p: two-sided " \
         "paired t-test.\n"
+
+
+def _target_cells(target: dict) -> str:
+    """The target organ's cells of a row: views to 0.8 / 0.9 and AUC, paired AUC and p."""
+    s, p = target["summary"], target["paired"]
+    paired = "(reference)" if p is None else f"{p['d_auc']:+.3f}, p = {p['p_auc']:.2g}"
+    return (f" {views_to_text(s, 0.8)} / {views_to_text(s, 0.9)}, {s['auc']:.3f} "
+            f"({s['repetitions']} cycles) | {paired} |")
 
 
 def plot_comparison(rows: list[dict], first_dir: Path, out: Path, title: str | None = None,

@@ -21,7 +21,7 @@ from sslnbv.evaluation.harness import (
 from sslnbv.evaluation.journal import JOURNAL_NAME, Journal
 from sslnbv.evaluation.protocol import EvalConfig
 from sslnbv.files import RunDirectory
-from sslnbv.learning.checkpoint import checkpoint_label, checkpoint_meta
+from sslnbv.learning.checkpoint import checkpoint_meta
 from sslnbv.planners.base import PlannerSpec, check_planner
 from sslnbv.spec import build_specs, recorded
 from sslnbv.world.dataset import read_dataset_meta
@@ -91,6 +91,9 @@ class EvalJob:
     """Wall time of its cycles: with other jobs interleaved, the share that ended in its."""
     run_dir: RunDirectory | None = None
     """``out_dir`` held for the job until :func:`finish_evaluation`."""
+    target: str | None = None
+    """The organ whose R is reported beside the whole plant's (the config's or the
+    checkpoint's)."""
 
     def release(self, failed: bool = False) -> None:
         """Let go of ``out_dir``: the job finished (a run it replaced is removed) or
@@ -112,16 +115,19 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
     if planner.checkpoint and not config.allow_seen_plants:
         for fold, test in sets.items():
             check_unseen(_fold_checkpoint(planner, fold), test)
-    label = config.label
-    if label is None:
-        label = (checkpoint_label(_fold_checkpoint(planner, next(iter(sets))))
-                 if planner.checkpoint else "share")
+    trained = (checkpoint_meta(_fold_checkpoint(planner, next(iter(sets))))
+               if planner.checkpoint else None)
+    label = config.label or (trained.cycle_label if trained else "share")
+    target = config.target or (trained.train_config.get("target") if trained else None)
+    weights = config.organ_weights or (trained.train_config.get("organ_weights")
+                                       if trained else None)
     stop = config.stop  # bad values fail here, before any work
     factory = CycleFactory(scenario, all_plants, dataset=config.dataset, units=config.units,
-                           label=label, sensor=config.sensor, organ_weights=config.organ_weights)
+                           label=label, sensor=config.sensor, organ_weights=weights,
+                           target=target, segmentation=config.segmentation)
     factory.check_plants()
     episodes = plan_episodes(scenario, sets, config.reps, config.seed, config.dataset)
-    key = _job_key(scenario, planner, config, label)
+    key = {**_job_key(scenario, planner, config, label), **_semantic_key(factory)}
     run_dir = hold_results(Path(out_dir), key, config.overwrite)
     try:
         journal_path = Path(out_dir) / JOURNAL_NAME
@@ -138,7 +144,7 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
             batches.append(EpisodeBatch(factory, planner.name, todo, planner.kwargs(fold),
                                         stop))
     return EvalJob(scenario, planner, Path(out_dir), config, sets, label, episodes, batches,
-                   journal, run_dir=run_dir)
+                   journal, run_dir=run_dir, target=target)
 
 
 RESULT_FILES = (JOURNAL_NAME, "summary.json", "runs.csv", "recon_ratio.png",
@@ -178,6 +184,14 @@ def _job_key(scenario: Scenario, planner: PlannerSpec, config: EvalConfig,
             **recorded(config, "key"), "label": label}
 
 
+def _semantic_key(factory: CycleFactory) -> dict[str, Any]:
+    """What fixes the records besides :func:`_job_key`: the target organ, organ weights
+    and segmenter where they are not the defaults (so that results written before they
+    existed keep their job)."""
+    chosen = {"target": factory.target, "organ_weights": factory.organ_weights}
+    return {**{k: v for k, v in chosen.items() if v}, **factory.segmentation.changed()}
+
+
 def _fold_keys(planner: PlannerSpec, sets: dict[int, tuple[str, ...]]) -> dict[int, Any]:
     """What fixes one fold's records: its test plants and its checkpoint's checksum."""
     return {k: {"plants": list(plants), "checkpoint": _checksum(_fold_checkpoint(planner, k))
@@ -215,8 +229,10 @@ def finish_evaluation(job: EvalJob) -> dict:
     records = [job.journal.done[e] for e in job.episodes]
     extra = {"folds": list(job.sets), "test_plants": [list(s) for s in job.sets.values()],
              "wall_time_s": round(job.wall_time_s, 2), "ig_label": job.label,
-             **recorded(job.planner, "summary"), **recorded(job.config, "summary")}
-    summary = write_results(job.out_dir, records, job.scenario.name, job.planner.name, extra)
+             **recorded(job.planner, "summary"), **recorded(job.config, "summary"),
+             "target": job.target}  # the config's, or the checkpoint's
+    summary = write_results(job.out_dir, records, job.scenario.name, job.planner.name, extra,
+                            job.target)
     job.release()
     return summary
 

@@ -287,9 +287,11 @@ def _done(record: CycleRecord, progress: Callable[[], None] | None,
 
 
 # -- results ------------------------------------------------------------------------------
-def summary_of(records: list[CycleRecord], scenario: str, planner: str) -> dict:
-    """The ``summary.json`` figures of ``records``. A cycle that stopped early is held at
-    its last R and distance up to n views (:func:`~sslnbv.evaluation.stats.pad_curves`)."""
+def summary_of(records: list[CycleRecord], scenario: str, planner: str,
+               target: str | None = None) -> dict:
+    """The ``summary.json`` figures of ``records``, and with a ``target`` organ those of
+    its R (:func:`organ_summary`). A cycle that stopped early is held at its last R and
+    distance up to n views (:func:`~sslnbv.evaluation.stats.pad_curves`)."""
     n = max((max(r.n_views, len(r.recon_ratio)) for r in records), default=0)
     recon = pad_curves([r.recon_ratio for r in records], n)
     times = np.concatenate([r.plan_time_s for r in records]) if records else np.zeros(0)
@@ -303,7 +305,21 @@ def summary_of(records: list[CycleRecord], scenario: str, planner: str) -> dict:
             "views_used_mean": round(float(np.mean([len(r.views) for r in records])), 4),
             "distance_m_mean": round(float(distance[:, -1].mean()), 6),
             "distance_m_mean_per_view": distance.mean(axis=0).round(6).tolist(),
-            "organ_final_recon_ratio": organ_final_ratios(records)}
+            "organ_final_recon_ratio": organ_final_ratios(records),
+            **({} if target is None else {"target": target,
+                                          "target_organ": organ_summary(records, target, n)})}
+
+
+def organ_summary(records: list[CycleRecord], organ: str, n: int) -> dict | None:
+    """The summary figures of ``organ``'s R over the cycles whose plant has it (mean and
+    CI per view, views to 0.8 and 0.9, final R, AUC; ``cycles``: how many), or None where
+    none has (ours, issue #35: a fruit-targeted planner's own measure)."""
+    curves = [r.organ_recon_ratio[organ] for r in records if r.organ_recon_ratio.get(organ)]
+    if not curves:
+        return None
+    figures = summarize(pad_curves(curves, n), np.zeros(0))
+    return {"organ": organ, "cycles": len(curves),
+            **{k: v for k, v in figures.items() if not k.startswith("plan_time")}}
 
 
 def organ_final_ratios(records: list[CycleRecord]) -> dict[str, dict[str, float]]:
@@ -317,17 +333,21 @@ def organ_final_ratios(records: list[CycleRecord]) -> dict[str, dict[str, float]
 
 
 def write_results(out_dir: Path, records: list[CycleRecord], scenario: str, planner: str,
-                  extra: dict | None = None) -> dict:
-    """Write ``summary.json``, ``runs.csv``, ``recon_ratio.png`` (docs/dataset-format.md)
-    and ``recon_distance.png`` (R against views and against distance travelled)."""
+                  extra: dict | None = None, target: str | None = None) -> dict:
+    """Write ``summary.json``, ``runs.csv``, ``recon_ratio.png`` (docs/dataset-format.md;
+    with a ``target`` organ, its R curve too) and ``recon_distance.png`` (R against views
+    and against distance travelled)."""
     from sslnbv.evaluation.figures import plot_recon_and_distance, plot_recon_curves
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    summary = {**summary_of(records, scenario, planner), **(extra or {})}
+    summary = {**summary_of(records, scenario, planner, target), **(extra or {})}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     write_runs_csv(out_dir / "runs.csv", records)
-    plot_recon_curves([summary], out_dir / "recon_ratio.png")
+    organ = summary.get("target_organ")
+    curves = [summary] if organ is None else [
+        summary, {**organ, "label": f"{planner}: {organ['organ']} ({organ['cycles']} cycles)"}]
+    plot_recon_curves(curves, out_dir / "recon_ratio.png")
     plot_recon_and_distance([summary], out_dir / "recon_distance.png")
     return summary
 

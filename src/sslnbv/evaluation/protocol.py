@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 from sslnbv.ray_support import Execution
 from sslnbv.spec import Spec, ints, items, option, organ_weights
+from sslnbv.world.semantics import TARGETS, Segmentation
 
 if TYPE_CHECKING:
     from sslnbv.evaluation.harness import StopRule
@@ -40,7 +41,11 @@ class EvalConfig(Spec):
     """m or mm, where a mesh file does not say."""
     label: str | None = option(None, record="key")
     """IG label the cycles measure (runs.csv column label) and ig-oracle maximises: share
-    (Eq. 2), count, log_count, growth; default: the checkpoint's, else share."""
+    (Eq. 2), count, log_count, growth, roi (needs target); default: the checkpoint's, else
+    share."""
+    target: str | None = option(None, choices=TARGETS, record="summary")
+    """Report this organ's R beside the whole plant's (views to 0.8 / 0.9, AUC) and count
+    it in the roi label, e.g. fruit; default: the checkpoint's, else none."""
     sensor: str | None = option(None, record="key")
     """A robot instead of the simulator: module:factory or file.py:factory, factory
     (scenario) -> a driver with move_to(pose) and capture() (docs: sensor.md)."""
@@ -54,7 +59,9 @@ class EvalConfig(Spec):
     """End a cycle rather than move the camera past this path length (m)."""
     organ_weights: dict[str, float] | None = option(None, parse=organ_weights, record="both")
     """Weight captured points by organ in the IG label, e.g. fruit=5 (others 1; what
-    ig-oracle maximises)."""
+    ig-oracle maximises); by the segmenter's labels."""
+    segmentation: Segmentation = option(default_factory=Segmentation)
+    """Which segmenter labels the captures' organs (for roi and organ weights)."""
     execution: Execution = option(default_factory=Execution)
     """Where the cycles run."""
     overwrite: bool = False

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from sslnbv.ray_support import Execution
-from sslnbv.spec import Spec, check_fields, items, option
+from sslnbv.spec import Spec, check_fields, items, option, organ_weights
+from sslnbv.world.semantics import TARGETS, Segmentation
 
 C = TypeVar("C")
 
@@ -94,7 +95,14 @@ class SSLConfig(Spec):
     """The DL-NBV network."""
     label: str = "share"
     """The measured IG the network learns (step 4): ``share`` is Eq. 2, the paper's; any
-    label of :data:`sslnbv.geometry.metrics.LABELS` (``count``, ``log_count``, ...)."""
+    label of :data:`sslnbv.geometry.metrics.LABELS` (``count``, ``log_count``, ``roi``...)."""
+    target: str | None = option(None, choices=TARGETS)
+    """Ours (issue #35): the organ a target label counts (``roi``, SSL-Semantic-NBV's),
+    and whose R the evaluation reports beside the whole plant's; None: the paper's whole
+    plant."""
+    organ_weights: dict[str, float] | None = None
+    """Ours: weight of each organ's points in the label (others 1), by the segmenter's
+    labels: ``count`` weighted by organ; None: every point counts 1."""
     hindsight: bool = False
     """Ours, not the paper's: each capture also labels the samples of the cycle's earlier
     states, with its label against P^a as it was then (:meth:`ReconstructionCycle.
@@ -177,6 +185,10 @@ class OfflineConfig(Spec):
     """PC-NBV's strong label: ``coverage``, the share of the ground-truth surface P^o a
     view adds (Zeng et al.; it needs complete plant models), or a self-supervised label
     of :data:`sslnbv.geometry.metrics.LABELS` (``share`` is Eq. 2)."""
+    target: str | None = option(None, choices=TARGETS)
+    """Ours: the organ a target label counts (as :attr:`SSLConfig.target`)."""
+    organ_weights: dict[str, float] | None = None
+    """Ours: weight of each organ's points in the label (as :attr:`SSLConfig.organ_weights`)."""
     n_samples: int = option(8000, low=1)
     """F: training samples, each labelled for all M views (S1: 8000, RW: 1920)."""
     views_per_cycle: int = option(10, low=1)
@@ -251,8 +263,17 @@ class TrainSpec(Spec):
     units: str | None = None
     """m or mm, where a mesh file does not say."""
     label: str | None = None
-    """IG label: share (Eq. 2, the paper's), count, log_count, growth; pcnbv also coverage
-    (ground truth, its default). Default: init's, else the method's."""
+    """IG label: share (Eq. 2, the paper's), count, log_count, growth, roi (the target
+    organ's new points, SSL-Semantic-NBV's; needs target); pcnbv also coverage (ground
+    truth, its default). Default: init's, else the method's."""
+    target: str | None = option(None, choices=TARGETS)
+    """The organ the roi label counts and evaluate reports R of, e.g. fruit (docs:
+    semantic.md). Default: init's, else none (the whole plant, the paper's)."""
+    organ_weights: dict[str, float] | None = option(None, parse=organ_weights)
+    """Weight captured points by organ in the IG label, by the segmenter's labels, e.g.
+    fruit=5 (others 1). Default: init's."""
+    segmentation: Segmentation = option(default_factory=Segmentation)
+    """Which segmenter labels the captures' organs."""
     precision: str | None = option(None, choices=("fp32", "bf16", "auto"))
     """fp32, bf16 or auto (bf16 where the hardware has it). Default: the preset's."""
     sensor: str | None = None

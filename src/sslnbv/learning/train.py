@@ -66,10 +66,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path,
     train_plants = o.plants or scenario.training_plants(o.fold)
     run_fold = None if o.plants else o.fold  # chosen plants are no fold's
     overrides: dict = {"views_per_cycle": scenario.n_views}
-    label = o.label if o.label is not None or init is None else \
-        checkpoint_meta(init).recorded_label
-    if label is not None:
-        overrides["label"] = label
+    overrides.update(_label_settings(o))
     if o.precision is not None:
         overrides["network"] = {"precision": o.precision}
     key = _scenario_key(scenario)
@@ -85,6 +82,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path,
                                           else partial(train_actors, ssl, actors))
         target, trained_label = total, ssl.label
         cycle_label, net_precision = ssl.label, ssl.network.precision
+        semantic: SSLConfig | OfflineConfig = ssl
     else:
         if actors is not None:
             raise ValueError("actors is a mode of online training: use the method sslnbv")
@@ -102,6 +100,7 @@ def train_method(method: str, scenario: Scenario, out_dir: Path,
         trained_label = off.label
         cycle_label = "share" if off.label == "coverage" else off.label
         net_precision = off.network.precision
+        semantic = off
     if net_precision == "bf16" and not bf16_is_fast(pick_device()):
         log.warning("bf16 on this %s is emulated, the same arithmetic about ten times "
                     "slower: train with precision auto (fp32 here)", pick_device().type)
@@ -110,17 +109,21 @@ def train_method(method: str, scenario: Scenario, out_dir: Path,
         return _summary(method, scenario, run_fold, o.preset, train_plants, finished, t0)
     # everything that can refuse the run, before the directory is touched
     prepare_run_dir(Path(out_dir), o.resume, o.overwrite, scenario.n_candidates)
-    job = train_job(method, scenario, run_fold, train_plants, trained_label)
+    job = {**train_job(method, scenario, run_fold, train_plants, trained_label),
+           **({"target": semantic.target} if semantic.target else {})}
     if o.resume:  # the same run, or its provenance would be rewritten
         check_resumed_job(Path(out_dir) / CHECKPOINT_NAME, job)
     factory = CycleFactory(scenario, train_plants, dataset=o.dataset, units=o.units,
-                           label=cycle_label, sensor=o.sensor)
+                           label=cycle_label, sensor=o.sensor, target=semantic.target,
+                           organ_weights=semantic.organ_weights, segmentation=o.segmentation)
     factory.check_plants()
     with RunDirectory(out_dir, "train", job, RUN_OUTPUTS,
                       overwrite=o.overwrite and not o.resume,
                       resume=o.resume, adopt=partial(_recorded_job, job)):
         record = provenance(scenario, run_fold, train_plants, init,
                             resumed=Path(out_dir) / CHECKPOINT_NAME if o.resume else None)
+        if semantic.target or semantic.organ_weights:  # whose labels the network learnt
+            record["segmentation"] = dataclasses.asdict(o.segmentation)
         where = f"fold {o.fold}" if run_fold else f"{len(train_plants)} chosen plants"
         with progress_bar(f"training {method} on {scenario.name} {where}", total) as bar:
             def progress(row: dict) -> None:  # one unit: an iteration, or an epoch
@@ -130,6 +133,17 @@ def train_method(method: str, scenario: Scenario, out_dir: Path,
             path = trainer(factory, out_dir, o.seed, init_checkpoint=init, resume=o.resume,
                            progress=progress, provenance=record)
     return _summary(method, scenario, run_fold, o.preset, train_plants, path, t0)
+
+
+def _label_settings(o: TrainSpec) -> dict[str, Any]:
+    """The label, target organ and organ weights a run trains on: those asked for, else
+    the ``init`` checkpoint's (a fine-tuned network keeps its task), else the config's."""
+    meta = checkpoint_meta(o.init) if o.init is not None else None
+    recorded = meta.train_config if meta is not None else {}
+    out = {"label": o.label if o.label is not None else (meta and meta.recorded_label),
+           "target": o.target or recorded.get("target"),
+           "organ_weights": o.organ_weights or recorded.get("organ_weights")}
+    return {k: v for k, v in out.items() if v is not None}
 
 
 def _init_network(cfg: C, init: Path | None, asked: dict) -> C:
