@@ -429,11 +429,11 @@ def target_index(target: str | None, label: str) -> int | None:
     """
     if target is None:
         if label in TARGET_LABELS:
-            raise ValueError(f"the {label} label counts the new points of a target organ: "
-                             f"give a target (one of {', '.join(ORGANS)}), e.g. fruit")
+            raise ValueError(f"label {label} counts the new points of a target organ: give "
+                             f"the target (one of {', '.join(ORGANS)}), e.g. fruit")
         return None
     if target not in ORGANS:
-        raise ValueError(f"unknown target organ {target!r}; organs: {', '.join(ORGANS)}")
+        raise ValueError(f"target {target!r} is no organ; organs: {', '.join(ORGANS)}")
     return ORGANS.index(target)
 
 

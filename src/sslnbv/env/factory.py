@@ -163,7 +163,7 @@ class CycleFactory:
                 carried[plant] = self._check_segmentable(plant, source, seen[0])
         if carried and not any(self.target in organs for organs in carried.values()):
             have = sorted({o for organs in carried.values() for o in organs}, key=ORGANS.index)
-            raise ValueError(f"target organ {self.target}: none of the plants "
+            raise ValueError(f"target {self.target}: none of the plants "
                              f"{', '.join(self.plants)} carries it (they carry "
                              f"{', '.join(have)}): target one of those, or choose plants "
                              f"with {self.target}")
@@ -173,7 +173,7 @@ class CycleFactory:
         after checking that the segmenter labels a capture of ``source`` at ``view``."""
         cycle = self._cycle(source)
         if cycle.segmentation(view) is None:
-            raise ValueError(f"target organ {self.target}: segmenter "
+            raise ValueError(f"target {self.target}: segmenter "
                              f"{self.segmentation.segmenter} cannot label the captures of "
                              f"{plant} (the simulated one knows the organs of simulated "
                              f"plants only, not of a dataset's or a sensor's): plug in a "
