@@ -40,6 +40,7 @@ nav:
       - Commands at a glance: commands.md
       - Command-line reference: cli.md
       - Your own sensor driver: sensor.md
+      - Targeting an organ: semantic.md
       - Robot (ROS): robot.md
       - Running at scale: scale.md
       - Practical notes: practical.md
