@@ -41,8 +41,8 @@ def test_roi_label_by_hand():
     assert roi(v) == pytest.approx(math.log(3) + math.log(5) / 10)
     weighted = ViewNovelty(np.zeros((6, 3)), new, 0, 10.0, np.array([5.0, 1, 1, 1, 1, 1]), mine)
     assert roi(weighted) == pytest.approx(math.log(1 + 6) + math.log(1 + 8) / 10)
-    with pytest.raises(ValueError, match="target organ"):
-        roi(ViewNovelty(np.zeros((6, 3)), new, 0, 10.0))
+    unlabelled = ViewNovelty(np.zeros((6, 3)), new, 0, 10.0)  # no point known the target
+    assert roi(unlabelled) == pytest.approx(math.log(5) / 10)
 
 
 def test_roi_reads_the_segmenters_labels_not_the_ground_truth():

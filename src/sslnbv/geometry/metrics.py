@@ -141,7 +141,8 @@ class ViewNovelty:
         :class:`~sslnbv.env.cycle.ReconstructionCycle`); None: every point counts 1.
     roi : (n,) bool or None
         Which points of ``cloud`` a segmenter labels as the target organ, the region of
-        interest (:mod:`sslnbv.world.segmenter`); None where the cycle has no target.
+        interest (:mod:`sslnbv.world.segmenter`); None where the cycle has no target or
+        the segmenter could not label the capture: no point is known to be the target.
     """
 
     cloud: np.ndarray
@@ -163,16 +164,10 @@ class ViewNovelty:
 
     @property
     def new_roi_weight(self) -> float:
-        """The weighted |P^n_roi|: the new points the segmenter labels as the target.
-
-        Raises
-        ------
-        ValueError
-            Where the capture has no target organ's labels (``roi`` is None).
-        """
+        """The weighted |P^n_roi|: the new points the segmenter labels as the target (0
+        where ``roi`` is None, as for a capture of unknown points only)."""
         if self.roi is None:
-            raise ValueError("this label counts the target organ's new points: give the "
-                             "cycle a target organ (target, e.g. fruit)")
+            return 0.0
         mine = self.new & self.roi
         return float(np.count_nonzero(mine) if self.weights is None
                      else self.weights[mine].sum())

@@ -11,7 +11,7 @@ A segmenter implements one method, ``segment(capture) -> labels``: given a
 where the sensor gives one, a generator for its own draws), the ``(n,)`` int organ of
 each point, an index into :data:`~sslnbv.world.mesh.ORGANS` or :data:`UNKNOWN`
 (background, or a point the model does not recognise: it counts for no organ), or
-``None`` where it cannot segment this capture at all.
+``None`` where it cannot segment this capture at all (its points count as unknown).
 
 Built in: ``simulated`` (:class:`SimulatedSegmenter`), the simulator's own organ labels
 with an error model. A real model plugs in as a sensor driver does: ``module:factory`` or
