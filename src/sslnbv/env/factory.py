@@ -154,13 +154,14 @@ class CycleFactory:
         carried: dict[str, set[str]] = {}
         for plant in self.plants:
             source = self._probe(plant, placement)
-            seen = [v for v in range(len(source.candidates)) if len(source.capture(v))][:1]
-            if not seen:
+            seen = next((v for v in range(len(source.candidates)) if len(source.capture(v))),
+                        None)
+            if seen is None:
                 if self.sensor is not None and isinstance(source, SensorSource):
                     raise ValueError(self._no_sensor_points(source))
                 raise ValueError(self._no_points(plant, len(source.candidates)))
             if self.target is not None:
-                carried[plant] = self._check_segmentable(plant, source, seen[0])
+                carried[plant] = self._check_segmentable(plant, source, seen)
         if carried and not any(self.target in organs for organs in carried.values()):
             have = sorted({o for organs in carried.values() for o in organs}, key=ORGANS.index)
             raise ValueError(f"target {self.target}: none of the plants "

@@ -118,9 +118,8 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
     trained = (checkpoint_meta(_fold_checkpoint(planner, next(iter(sets))))
                if planner.checkpoint else None)
     label = config.label or (trained.cycle_label if trained else "share")
-    target = config.target or (trained.train_config.get("target") if trained else None)
-    weights = config.organ_weights or (trained.train_config.get("organ_weights")
-                                       if trained else None)
+    target = config.target or (trained.target if trained else None)
+    weights = config.organ_weights or (trained.organ_weights if trained else None)
     stop = config.stop  # bad values fail here, before any work
     factory = CycleFactory(scenario, all_plants, dataset=config.dataset, units=config.units,
                            label=label, sensor=config.sensor, organ_weights=weights,

@@ -229,6 +229,16 @@ class CheckpointMeta:
         return frozenset(self.provenance.get("plants_seen") or ())
 
     @property
+    def target(self) -> str | None:
+        """The organ its label targeted (``SSLConfig.target``; None: the whole plant)."""
+        return self.train_config.get("target")
+
+    @property
+    def organ_weights(self) -> dict[str, float] | None:
+        """The organ weights of its label (None where every point counted 1)."""
+        return self.train_config.get("organ_weights")
+
+    @property
     def cycle_label(self) -> str:
         """The self-supervised label a cycle measures for this network: its own, or
         ``share`` for PC-NBV's ground-truth ``coverage``, which a cycle without a model

@@ -139,10 +139,9 @@ def _label_settings(o: TrainSpec) -> dict[str, Any]:
     """The label, target organ and organ weights a run trains on: those asked for, else
     the ``init`` checkpoint's (a fine-tuned network keeps its task), else the config's."""
     meta = checkpoint_meta(o.init) if o.init is not None else None
-    recorded = meta.train_config if meta is not None else {}
     out = {"label": o.label if o.label is not None else (meta and meta.recorded_label),
-           "target": o.target or recorded.get("target"),
-           "organ_weights": o.organ_weights or recorded.get("organ_weights")}
+           "target": o.target or (meta and meta.target),
+           "organ_weights": o.organ_weights or (meta and meta.organ_weights)}
     return {k: v for k, v in out.items() if v is not None}
 
 
