@@ -8,7 +8,10 @@
 #   scripts/adaptation.sh train FOLD [T]        fine-tune, a snapshot every 1,000 motions
 #   scripts/adaptation.sh eval FOLD K [K ...]   score snapshots K (and the references)
 #   scripts/adaptation.sh forget FOLD K         snapshot K on S1 fold 1 beside its start
-#   scripts/adaptation.sh all FOLD [T]          the three, in order
+#   scripts/adaptation.sh mix FOLD T            the remedy for forgetting: fine-tune on the
+#       fold's two training peppers and two of S1 fold 1's training tomatoes (T1, T6: half
+#       the cycles on the old crop), then score it on both crops
+#   scripts/adaptation.sh all FOLD [T]          train, eval and forget, in order
 # OUT (default runs/adapt) holds the runs, SSLNBV is the command (default .venv/bin/sslnbv),
 # WORKERS the evaluation processes (default 0: all cores).
 set -euo pipefail
@@ -26,7 +29,8 @@ train() {  # T
 }
 
 score() {  # planner name, on scenario $2, fold $3
-  $SSLNBV evaluate --scenario "$2" --folds "$3" --reps 50 --seed 0 --planner "$1" --workers "${WORKERS:-0}" --out "$4"
+  $SSLNBV evaluate --scenario "$2" --folds "$3" --reps 50 --seed 0 --planner "$1" \
+    --workers "${WORKERS:-0}" --out "$4"
 }
 
 evaluate() {  # K ...
@@ -42,10 +46,23 @@ forget() {  # K: S1 fold 1's test tomatoes (T3, T8), never seen by the start net
   score "sslnbv@$run/checkpoint-$1.pt" s1 1 "$OUT/eval/s1-fold1/ft-s2-fold$fold-$1"
 }
 
+mix() {  # T
+  local T=$1 d=$OUT/train/s2-fold$fold-log_count-mix peppers resume=()
+  peppers=$(printf 'P%s,' 1 2 3 | sed "s/P$fold,//; s/,$//")
+  if [ ! -f "$d/checkpoint-$T.pt" ]; then
+    [ -f "$d/checkpoint.pt" ] && resume=(--resume)
+    $SSLNBV train --method sslnbv --scenario s2 --plants "$peppers,T1,T6" --preset fast \
+      --iterations "$T" --init s1-fold1 --label log_count --seed 0 "${resume[@]}" --out "$d"
+  fi
+  score "sslnbv@$d/checkpoint.pt" s2 "$fold" "$OUT/eval/s2-fold$fold/mix-$T"
+  score "sslnbv@$d/checkpoint.pt" s1 1 "$OUT/eval/s1-fold1/mix-s2-fold$fold-$T"
+}
+
 case $stage in
   train) train "${1:-3000}" ;;
   eval) evaluate "$@" ;;
   forget) forget "$1" ;;
+  mix) mix "$1" ;;
   all) T=${1:-3000}; train "$T"; evaluate $(seq 1000 1000 "$T"); forget "$T" ;;
-  *) echo "usage: $0 train|eval|forget|all FOLD ..." >&2; exit 2 ;;
+  *) echo "usage: $0 train|eval|forget|mix|all FOLD ..." >&2; exit 2 ;;
 esac
