@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 import sslnbv.cli.commands  # noqa: F401 - registers the commands
+import sslnbv.cli.ros  # noqa: F401 - and the ROS ones
 from sslnbv.cli import app
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.learning.checkpoint import load_checkpoint
@@ -61,6 +62,21 @@ def test_scan_gives_ig_and_rising_ratio(tmp_path):
     (("average", "s1-fold1", "--out", "{tmp}/a.pt"), "at least two checkpoints"),
     (("average", "s1-fold1", "s1-fold2", "--out", "{tmp}"), "is a folder"),
     (("sweep", "{tmp}/grid.toml", "--out", "{tmp}/s"), "SweepSpec has no field(s) ['budget']"),
+    # the options of the commands' own specs, checked before any work, in their flags' terms
+    # (a bool field's --no-X is still a flag)
+    (("plants", "--calibrate", "--reps", "0"), "--reps must be at least 1, got 0"),
+    (("collect", "--plants", "toy", "--poses", "0", "--out", "{tmp}/d"), "--poses must be at"),
+    (("compare", "{tmp}", "{tmp}", "--against", "2"), "--against must index one of the 2 "),
+    (("plot", "{tmp}", "{tmp}", "--names", "a,b,c"), "--names gives 3 names for 2 directories"),
+    (("ranking", "--planners", "voxel,nope"), "--planners unknown planner 'nope'"),
+    (("ranking", "--planners", "voxel", "--fold", "0"), "--fold must be at least 1, got 0"),
+    (("experiment", "s1", "--no-force", "--folds", "one", "--out", "{tmp}/e"),
+     "--folds expected integers"),
+    (("demo", "--workers", "-1", "--out", "{tmp}/d"), "--workers must be at least 0, got -1"),
+    (("bench", "--threads", "-2"), "--threads must be at least 0, got -2"),
+    (("show", "--plant", "toy", "--seed", "-1", "--out", "{tmp}/s"), "--seed must be at least 0"),
+    (("ros-sim", "--no-tour", "--width", "-1"), "--width must be at least 0, got -1"),
+    (("ros-node", "--train", "--iterations", "0", "--out", "{tmp}/r"), "--iterations must be at"),
 ])
 def test_bad_input_gives_one_clear_error(args, message, tmp_path):
     (tmp_path / "grid.toml").write_text('method = ["random"]\nbudget = "tiny"\n')
@@ -123,11 +139,11 @@ def test_train_with_two_actors_in_turn(tmp_path, toy_objs):
 @pytest.mark.slow
 def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
     from sslnbv.learning.train import offline_annotations
-    from sslnbv.studies.experiment import run_experiment
+    from sslnbv.studies.experiment import Experiment, run_experiment
 
     world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                     plants=tuple(toy_objs), folds=((toy_objs[0],),))
-    report = run_experiment("s1", tmp_path, "tiny", scenario=world)
+    report = run_experiment(Experiment("s1", "tiny"), tmp_path, world)
     text = report.read_text()
     # one table against each SSL-NBV: the paper's label, and the count of new points
     for ref, other in (("sslnbv", "sslnbv:count"), ("sslnbv:count", "sslnbv")):
@@ -158,11 +174,11 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
             for name in ("records.jsonl", "runs.csv")]
     contents = [p.read_text() for p in kept]  # a cycle run again would have new timings
     shutil.rmtree(tmp_path / "eval" / "oracle")  # ... but a missing evaluation is redone
-    assert run_experiment("s1", tmp_path, "tiny", scenario=world).read_text() == text
+    assert run_experiment(Experiment("s1", "tiny"), tmp_path, world).read_text() == text
     assert [p.stat().st_mtime_ns for p in ckpts] == stamps
     assert [p.read_text() for p in kept] == contents
     assert (tmp_path / "eval" / "oracle" / "summary.json").is_file()
-    run_experiment("s1", tmp_path, "tiny", scenario=world, force=True)  # --force redoes all
+    run_experiment(Experiment("s1", "tiny", force=True), tmp_path, world)  # --force redoes all
     assert all(p.stat().st_mtime_ns > t for p, t in zip(ckpts, stamps, strict=True))
     journals = [(p, c) for p, c in zip(kept, contents, strict=True) if p.suffix == ".jsonl"]
     assert all(p.read_text() != c for p, c in journals)  # every cycle run afresh
@@ -171,7 +187,7 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
 @pytest.mark.slow
 def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
     from sslnbv.learning.train import train_method
-    from sslnbv.studies.experiment import run_experiment
+    from sslnbv.studies.experiment import Experiment, run_experiment
 
     s1 = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                  plants=tuple(toy_objs), folds=((toy_objs[0],),))
@@ -180,12 +196,12 @@ def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
     world = replace(get_scenario("rw"), camera=CameraIntrinsics(160, 120),
                     plants=tuple(toy_objs), folds=((toy_objs[1],), (toy_objs[0],)))
     with pytest.raises(ValueError, match="rw has folds 1-2"):
-        run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, folds=(3,))
+        run_experiment(Experiment("rw", "tiny", folds=(3,)), tmp_path / "rw", world)
     with pytest.raises(ValueError, match="init .* is a pcnbv network, not sslnbv"):
-        run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=init["pcnbv"])
+        run_experiment(Experiment("rw", "tiny", init=init["pcnbv"]), tmp_path / "rw", world)
     # the second fold (test plant toy_objs[0], which init never saw) instead of the first
-    report = run_experiment("rw", tmp_path / "rw", "tiny", scenario=world, init=init["sslnbv"],
-                            init_pcnbv=init["pcnbv"], folds=(2,))
+    both = Experiment("rw", "tiny", init=init["sslnbv"], init_pcnbv=init["pcnbv"], folds=(2,))
+    report = run_experiment(both, tmp_path / "rw", world)
     assert (tmp_path / "rw" / "fold2").is_dir() and not (tmp_path / "rw" / "fold1").exists()
     text = report.read_text()
     for planner in ("random", "predefined", "oracle", "sslnbv", "pcnbv"):

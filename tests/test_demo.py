@@ -12,9 +12,9 @@ from sslnbv.studies.demo import DemoConfig, run_demo
 pytestmark = pytest.mark.slow  # starts Ray / ROS, trains or runs a study: make check skips it
 
 def test_demo_writes_its_report(tmp_path):
-    cfg = DemoConfig(cycles=2, baselines=("random",), finetune_iterations=4,
+    cfg = DemoConfig(workers=1, cycles=2, baselines=("random",), finetune_iterations=4,
                      finetune_eval_every=2, finetune_eval_cycles=1)
-    report = run_demo(tmp_path, workers=1, cfg=cfg).read_text()
+    report = run_demo(tmp_path, cfg).read_text()
     for png in ("recon_ratio.png", "finetune_s2.png"):
         assert f"]({png})" in report and (tmp_path / png).stat().st_size > 10_000
     data = json.loads((tmp_path / "demo.json").read_text())

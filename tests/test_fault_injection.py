@@ -158,8 +158,9 @@ world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120), plants=pl
 # the tiny budget with one baseline and the two learned methods: Figs. 8's stage included
 experiment.BUDGETS["tiny"] = replace(experiment.BUDGETS["tiny"], baselines=("random",),
                                      methods=("sslnbv", "pcnbv"))
-experiment.run_experiment("s1", Path(sys.argv[1]), "tiny", seed=3,
-                          execution=Execution(workers=1), scenario=world)
+experiment.run_experiment(experiment.Experiment("s1", "tiny", seed=3,
+                                                execution=Execution(workers=1)),
+                          Path(sys.argv[1]), world)
 """
 
 

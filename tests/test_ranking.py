@@ -7,13 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sslnbv.evaluation.ranking import (
-    PlannerSpec,
-    ranking_markdown,
-    ranking_quality,
-    state_measures,
-)
+from sslnbv.evaluation.protocol import Ranking, planner_list
+from sslnbv.evaluation.ranking import ranking_markdown, ranking_quality, state_measures
 from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.planners.base import PlannerSpec
 from sslnbv.world.scenarios import get_scenario
 
 
@@ -45,8 +42,8 @@ def toy_world(toy_objs):
 def test_the_ig_oracle_on_the_count_label_ranks_perfectly(toy_world):
     """ig-oracle scores views by their true label, here the count of new points: rank 1.
     The coverage Oracle ranks by a different truth, nearly as well but not exactly."""
-    result = ranking_quality(toy_world, [PlannerSpec("ig-oracle"), PlannerSpec("oracle")],
-                             fold=1, reps=2, steps=3)
+    result = ranking_quality(toy_world, Ranking(planner_list("ig-oracle,oracle"), fold=1,
+                                                reps=2, steps=3))
     assert result["states"] == 6
     perfect = result["planners"]["ig-oracle"]
     assert perfect["spearman"] == pytest.approx(1.0)
@@ -60,7 +57,7 @@ def test_the_ig_oracle_on_the_count_label_ranks_perfectly(toy_world):
 
 def test_a_planner_without_scores_is_refused(toy_world):
     with pytest.raises(ValueError, match="scores no views"):
-        ranking_quality(toy_world, [PlannerSpec("random")], fold=1, reps=1, steps=1)
+        ranking_quality(toy_world, Ranking((PlannerSpec("random"),), fold=1, reps=1, steps=1))
 
 
 def test_a_learned_planner_is_ranked_on_plants_it_never_saw(toy_world, tmp_path):
@@ -68,9 +65,10 @@ def test_a_learned_planner_is_ranked_on_plants_it_never_saw(toy_world, tmp_path)
 
     ckpt = str(train_method("sslnbv", toy_world, tmp_path / "net", fold=1,
                             preset="tiny")["checkpoint"])
-    result = ranking_quality(toy_world, [PlannerSpec("sslnbv", ckpt)], fold=1, reps=1,
-                             steps=2)
+    result = ranking_quality(toy_world, Ranking((PlannerSpec("sslnbv", ckpt),), fold=1, reps=1,
+                                                steps=2))
     measures = result["planners"][f"sslnbv@{ckpt}"]
     assert -1 <= measures["spearman"] <= 1 and 0 <= measures["gain_ratio"] <= 1
     with pytest.raises(ValueError, match="was trained on"):  # fold 2 tests its training plant
-        ranking_quality(toy_world, [PlannerSpec("sslnbv", ckpt)], fold=2, reps=1, steps=1)
+        ranking_quality(toy_world, Ranking((PlannerSpec("sslnbv", ckpt),), fold=2, reps=1,
+                                           steps=1))

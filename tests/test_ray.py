@@ -122,8 +122,8 @@ def test_an_experiment_on_ray_gives_the_local_results(ray_instance, tmp_path, to
     world = replace(get_scenario("s1"), camera=SMALL_CAMERA, plants=tuple(toy_objs),
                     folds=((toy_objs[0],), (toy_objs[1],)))
     for backend in ("local", "ray"):
-        experiment.run_experiment("s1", tmp_path / backend, "tiny", scenario=world,
-                                  execution=Execution(backend, workers=1))
+        experiment.run_experiment(experiment.Experiment(
+            "s1", "tiny", execution=Execution(backend, workers=1)), tmp_path / backend, world)
     for planner in budget.baselines:
         assert cycles_of(tmp_path / "ray" / "eval" / planner) == \
             cycles_of(tmp_path / "local" / "eval" / planner)

@@ -36,7 +36,8 @@ RECORD_KINDS = ("key", "summary", "both")
 def option(default: Any = MISSING, *, default_factory: Any = MISSING, low: float | None = None,
            high: float | None = None, choices: Iterable[Any] | Callable[[], Iterable[Any]]
            | None = None, flag: str | None = None, parse: Callable[[str], Any] | None = None,
-           record: str | None = None, cli: bool = True, multiple: bool = False) -> Any:
+           record: str | None = None, cli: bool = True, multiple: bool = False,
+           argument: bool = False) -> Any:
     """A spec field with its checks.
 
     Parameters
@@ -50,19 +51,21 @@ def option(default: Any = MISSING, *, default_factory: Any = MISSING, low: float
         The command-line name where it is not the field's (``move-cost`` for
         ``move_cost_per_m``).
     parse : callable, optional
-        Turns the command-line text into the value, for types a flag cannot hold
-        (tuples, dicts).
+        Turns text into the value, for types a flag cannot hold (tuples, dicts): a field
+        given text is parsed on construction.
     record : str, optional
         One of :data:`RECORD_KINDS`.
     cli : bool
         Whether the command line offers it.
     multiple : bool
         A tuple of text the command line gathers from the flag given again and again.
+    argument : bool
+        The command line takes it by position, not as a flag (a tuple: every value left).
     """
     if record is not None and record not in RECORD_KINDS:
         raise ValueError(f"record must be one of {RECORD_KINDS}, got {record!r}")
     meta = {"low": low, "high": high, "choices": choices, "flag": flag, "parse": parse,
-            "record": record, "cli": cli, "multiple": multiple}
+            "record": record, "cli": cli, "multiple": multiple, "argument": argument}
     return dataclasses.field(default=default, default_factory=default_factory,
                              metadata=meta)
 
@@ -72,8 +75,14 @@ class Spec:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            if isinstance(getattr(self, f.name), list):  # TOML and JSON give lists
-                object.__setattr__(self, f.name, tuple(getattr(self, f.name)))
+            value = getattr(self, f.name)
+            if isinstance(value, list):  # TOML and JSON give lists
+                object.__setattr__(self, f.name, tuple(value))
+            elif isinstance(value, str) and f.metadata.get("parse"):  # a command line's text
+                try:
+                    object.__setattr__(self, f.name, f.metadata["parse"](value))
+                except ValueError as err:
+                    raise ValueError(f"{type(self).__name__}.{f.name} {err}") from None
         check_fields(self)
 
 

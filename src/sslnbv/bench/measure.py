@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
 
@@ -30,6 +30,7 @@ from sslnbv.evaluation.timing import (
     time_trials,
 )
 from sslnbv.geometry.camera import CameraIntrinsics
+from sslnbv.spec import Spec, option
 from sslnbv.world.scenarios import Placement, Scenario, get_scenario
 
 BENCH_PLANT = "T6"
@@ -605,12 +606,24 @@ def checks(result: dict) -> dict:
     return out
 
 
-def run_bench(quick: bool = False, device: str | None = None,
-              threads: int | None = None, precision: str = "auto") -> dict:
+@dataclass(frozen=True)
+class Bench(Spec):
+    """How :func:`run_bench` measures (``sslnbv bench``)."""
+
+    quick: bool = False
+    """A fast smoke run."""
+    threads: int = option(0, low=0)
+    """Torch threads (0: torch's default)."""
+    precision: str = "auto"
+    """fp32, bf16 or auto."""
+    device: str | None = option(None, cli=False)
+    """Also run the table on this torch device (default: CUDA where available)."""
+
+
+def run_bench(bench: Bench = Bench()) -> dict:
     """Every figure of the speed table (``quick``: fewer trials, smaller scaling sizes,
     a 320x240 camera, training batch :data:`QUICK_BATCH`, :data:`QUICK_THREADS` threads).
 
-    ``device``: also run the table on this torch device; default CUDA where available.
     ``threads``: torch threads for the run (default: torch's own, restored afterwards).
     ``precision``: of the network figures (``auto``: bf16 where the hardware has it).
     Returns one JSON-ready dict (see ``sslnbv bench --json``).
@@ -618,9 +631,10 @@ def run_bench(quick: bool = False, device: str | None = None,
     import torch
 
     default_threads = torch.get_num_threads()
+    quick = bench.quick
     try:
-        return _run_bench(quick, device, threads or (QUICK_THREADS if quick else
-                                                     default_threads), precision)
+        return _run_bench(quick, bench.device, bench.threads or (
+            QUICK_THREADS if quick else default_threads), bench.precision)
     finally:
         torch.set_num_threads(default_threads)
 

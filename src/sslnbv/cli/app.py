@@ -18,6 +18,7 @@ from typing import Any
 import typer
 import typer.core
 
+from sslnbv.cli.specs import with_specs
 from sslnbv.files import describe_error, log_traceback
 from sslnbv.progress import console
 
@@ -84,13 +85,19 @@ def _in_flag_terms(err: BaseException, params: dict[str, Any]) -> BaseException:
     return err if text == original else ValueError(text)
 
 
-def command(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Register ``fn`` as a command; errors end in one clear line (see the module doc)."""
+def command(fn: Callable[..., Any] | None = None, /, hide: tuple[str, ...] = (),
+            defaults: dict[str, Any] | None = None, **specs: type) -> Any:
+    """Register ``fn`` as a command (``@command``), or one taking the fields of ``specs``
+    as options (``@command(world=WorldSpec)``: :func:`~sslnbv.cli.specs.with_specs`);
+    errors end in one clear line (see the module doc)."""
+    if fn is None:
+        return functools.partial(command, hide=hide, defaults=defaults, **specs)
+    options = with_specs(hide, defaults, **specs)(fn)
 
-    @functools.wraps(fn)
+    @functools.wraps(options)
     def run(*args: Any, **kwargs: Any) -> Any:
         try:
-            return fn(*args, **kwargs)
+            return options(*args, **kwargs)
         except (typer.Exit, typer.Abort, KeyboardInterrupt):
             raise
         except USER_ERRORS as err:

@@ -30,9 +30,11 @@ def _flag_type(hint: Any, meta: typing.Mapping[str, Any]) -> Any:
     """The type a flag holds for a field of type ``hint``: text where the field parses
     it, else the one plain type of the hint (str where the hint admits text)."""
     if meta.get("multiple"):
-        return list[str] | None
+        return list[str]
     union = typing.get_origin(hint) in (typing.Union, types.UnionType)
     args = [a for a in typing.get_args(hint) if a is not type(None)] if union else [hint]
+    if meta.get("argument") and typing.get_origin(args[0]) is tuple:  # every value left
+        return types.GenericAlias(list, typing.get_args(args[0])[:1])
     base = str if meta.get("parse") or str in args else args[0]
     if base not in FLAG_TYPES:
         raise TypeError(f"a {hint} field needs option(parse=...) to be a flag")
@@ -55,13 +57,15 @@ def spec_parameters(cls: type, hide: tuple[str, ...] = (), defaults: dict[str, A
         required = f.default is MISSING and f.default_factory is MISSING
         default: Any = (defaults or {}).get(f.name, ... if required else f.default)
         if f.metadata.get("multiple"):
-            default = None  # the flag not given: the field's own default
+            default = list(default)
         elif f.metadata.get("parse") and isinstance(default, tuple):  # as the user types it
             default = ",".join(map(str, default))
-        params.append(inspect.Parameter(
-            f.name, inspect.Parameter.KEYWORD_ONLY,
-            default=typer.Option(default, _flag(f), help=_help(owner, f)),
-            annotation=_flag_type(typing.get_type_hints(owner)[f.name], f.metadata)))
+        kind = _flag_type(typing.get_type_hints(owner)[f.name], f.metadata)
+        names = _flag(f) + (f"/--no-{_flag(f)[2:]}" if kind is bool else "")
+        given = (typer.Argument(default, help=_help(owner, f)) if f.metadata.get("argument")
+                 else typer.Option(default, names, help=_help(owner, f)))
+        params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=given,
+                                        annotation=kind))
     return params
 
 
@@ -89,15 +93,6 @@ def _owner(cls: type, path: tuple[str, ...]) -> type:
     return cls
 
 
-def _parsed(parsers: dict[str, Callable[[str], Any]], name: str, value: Any) -> Any:
-    if name not in parsers or not isinstance(value, str):
-        return value
-    try:
-        return parsers[name](value)
-    except ValueError as err:  # the flag names the field in _in_flags
-        raise ValueError(f"{name} {err}") from None
-
-
 def with_specs(hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = None,
                **specs: type) -> Callable[[Callable], Callable]:
     """Decorate a command whose parameters named in ``specs`` are those specs: the
@@ -105,34 +100,27 @@ def with_specs(hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = Non
     command's own defaults of some)."""
 
     def wrap(fn: Callable) -> Callable:
-        own = [p for p in inspect.signature(fn).parameters.values() if p.name not in specs]
+        hints = typing.get_type_hints(fn)
+        own = [p.replace(annotation=hints.get(p.name, p.annotation))
+               for p in inspect.signature(fn).parameters.values() if p.name not in specs]
         added = {name: spec_parameters(cls, hide, defaults) for name, cls in specs.items()}
-        names = [p.name for p in own] + [p.name for ps in added.values() for p in ps]
-        if len(names) != len(set(names)):
-            raise TypeError(f"{fn.__name__}: two options share a name in {names}")
-        parsers = {f.name: f.metadata["parse"] for cls in specs.values()
-                   for _, f in flat_fields(cls) if f.metadata.get("parse")}
-        multi = {f.name for cls in specs.values() for _, f in flat_fields(cls)
-                 if f.metadata.get("multiple")}
+        params = own + [p for ps in added.values() for p in ps]
+        if len(params) != len({p.name for p in params}):
+            raise TypeError(f"{fn.__name__}: two options share a name in {params}")
 
         @functools.wraps(fn)
         def run(**kwargs: Any) -> Any:
             built = {}
             for name, cls in specs.items():
-                values = {p.name: kwargs.pop(p.name) for p in added[name]}
-                values = {k: v for k, v in values.items() if v is not None or k not in multi}
-                try:
-                    built[name] = build_specs((cls,), {k: _parsed(parsers, k, v)
-                                                       for k, v in values.items()})[0]
+                try:  # a flag's text is parsed by its field (option(parse=...))
+                    built[name] = build_specs((cls,), {p.name: kwargs.pop(p.name)
+                                                       for p in added[name]})[0]
                 except ValueError as err:
                     raise _in_flags(err, cls) from None
             return fn(**kwargs, **built)
 
-        params = own + [p for ps in added.values() for p in ps]
         run.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
-        hints = typing.get_type_hints(fn)
-        run.__annotations__ = {**{p.name: hints.get(p.name, p.annotation) for p in own},
-                               **{p.name: p.annotation for ps in added.values() for p in ps}}
+        run.__annotations__ = {}  # those of the signature: resolved here, not strings
         return run
 
     return wrap

@@ -9,7 +9,7 @@ import numpy as np
 
 from sslnbv.env.cycle import CycleState, ReconstructionCycle, organ_weight_table
 from sslnbv.geometry.metrics import get_label
-from sslnbv.spec import Spec, floats, ints, option
+from sslnbv.spec import Spec, floats, ints, items, option
 from sslnbv.world.ground_truth import ground_truth_cloud, ground_truth_organs
 from sslnbv.world.mesh import PlantMesh
 from sslnbv.world.meshfile import UNIT_SCALE_M
@@ -237,22 +237,35 @@ def scan_views(scenario: Scenario, scan: Scan) -> CycleState:
     return state
 
 
-def collect_plants(scenario: Scenario, plants: tuple[str, ...], out_dir: Path, poses: int = 4,
-                   seed: int = 0, units: str | None = None) -> int:
-    """Write the dataset ``out_dir`` of every candidate view of ``poses`` random poses of
-    each plant (``sslnbv collect``); the number of plant poses."""
+@dataclass(frozen=True)
+class Collect(Spec):
+    """What :func:`collect_plants` captures (``sslnbv collect``)."""
+
+    plants: tuple[str, ...] = option(parse=items)
+    """Plants, e.g. T1,T2 or meshes."""
+    poses: int = option(4, low=1)
+    """Random plant poses per plant."""
+    seed: int = option(0, low=0)
+    """Seed of the run."""
+    units: str | None = None
+    """m or mm, where a mesh file does not say."""
+
+
+def collect_plants(scenario: Scenario, collect: Collect, out_dir: Path) -> int:
+    """Write the dataset ``out_dir`` of every candidate view of ``collect.poses`` random
+    poses of each plant (``sslnbv collect``); the number of plant poses."""
     from sslnbv.files import held_directory
     from sslnbv.progress import progress_bar
     from sslnbv.world.dataset import collect_dataset, default_placements
 
-    rng = np.random.default_rng(seed)
-    factory = CycleFactory(scenario, plants, units=units)
+    rng = np.random.default_rng(collect.seed)
+    factory = CycleFactory(scenario, collect.plants, units=collect.units)
     with held_directory(out_dir):
         factory.check_plants()
         sources = {}
         for plant in factory.plants:
             name = Path(plant).stem if Path(plant).suffix else plant
-            for placement in default_placements(scenario, poses, rng):
+            for placement in default_placements(scenario, collect.poses, rng):
                 sources[(name, placement.label())] = factory.source(plant, placement, rng)
         with progress_bar("collecting views", len(sources) * scenario.n_candidates) as bar:
             collect_dataset(out_dir, scenario, sources, progress=bar)

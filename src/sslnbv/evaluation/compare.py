@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sslnbv.evaluation.crossval import load_summaries
 from sslnbv.evaluation.harness import read_runs_csv
+from sslnbv.evaluation.protocol import Comparison
 from sslnbv.evaluation.stats import (
     pad_curves,
     paired_comparison,
@@ -133,6 +133,8 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
     it has values in every directory (an organ's R, ``recon_ratio_fruit``: the cycles
     whose plant has fruit); travel is then left out.
     """
+    from sslnbv.evaluation.crossval import load_summaries  # torch: not for the CLI's start
+
     curves = paired_curves(dirs, folds, column)
     found = travel(dirs, folds, against) if column == "recon_ratio" else None
     if column != "recon_ratio":
@@ -195,3 +197,19 @@ def plot_comparison(rows: list[dict], first_dir: Path, out: Path, title: str | N
     summaries = [{**r["summary"], **(r["travel"] or {}), "label": r["name"],
                   "scenario": scenario} for r in rows]
     return (plot_recon_and_distance if distance else plot_recon_curves)(summaries, out, title)
+
+
+def compare_results(comparison: Comparison) -> list[dict]:
+    """:func:`comparison_rows` of ``comparison``'s directories (``sslnbv compare``,
+    ``sslnbv plot``)."""
+    c = comparison
+    return comparison_rows([Path(d) for d in c.dirs], list(c.names) or None, c.against,
+                           list(c.folds or ()) or None, c.column)
+
+
+def comparison_table(comparison: Comparison) -> str:
+    """:func:`comparison_markdown` of :func:`compare_results`, against the directory
+    ``comparison.against``."""
+    rows = compare_results(comparison)
+    what = "R" if comparison.column == "recon_ratio" else comparison.column
+    return comparison_markdown(rows, rows[comparison.against]["name"], what)

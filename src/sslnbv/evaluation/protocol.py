@@ -1,6 +1,7 @@
 """The protocol of an evaluation (sections 2.2.1, 2.2.2, 2.3.1) as a spec: which cycles,
-what they measure, where they run. Light to import: the command line builds its options
-from it."""
+what they measure, where they run; and the specs of what is read from evaluations (a
+comparison, a ranking of views, one cycle drawn). Light to import: the command line
+builds its options from them."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from sslnbv.planners.base import PlannerSpec
 from sslnbv.ray_support import Execution
 from sslnbv.spec import Spec, ints, items, option
 
@@ -83,3 +85,71 @@ class EvalConfig(Spec):
         from sslnbv.evaluation.harness import StopRule
 
         return StopRule(self.stop_gain_ratio, self.distance_budget_m)
+
+
+@dataclass(frozen=True)
+class Comparison(Spec):
+    """Result directories of ``sslnbv evaluate`` side by side, each paired with one of them
+    (``sslnbv compare``, ``sslnbv plot``)."""
+
+    dirs: tuple[Path, ...] = option(argument=True)
+    """Result directories of `sslnbv evaluate`; one with {fold} in it, e.g.
+    'runs/f{fold}-sslnbv', stands for one per fold."""
+    names: tuple[str, ...] = option((), multiple=True)
+    """A name per directory: --names ours,random, or once per directory (--names 'ours,
+    SWA' --names random)."""
+    folds: tuple[int, ...] | None = option(None, parse=ints)
+    """Only these folds' cycles, e.g. 1 or 1,3."""
+    column: str = "recon_ratio"
+    """The runs.csv curve, e.g. recon_ratio_fruit."""
+    against: int = option(0, low=0)
+    """Index of the directory tested against."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if len(self.names) == 1 and len(self.dirs) > 1:  # one text of names for them all
+            object.__setattr__(self, "names", items(self.names[0]))
+        if self.names and len(self.names) != len(self.dirs):
+            raise ValueError(f"names gives {len(self.names)} names for {len(self.dirs)} "
+                             f"directories")
+        if self.against >= len(self.dirs):
+            raise ValueError(f"against must index one of the {len(self.dirs)} directories")
+
+
+def planner_list(text: str) -> tuple[PlannerSpec, ...]:
+    """``voxel,sslnbv@s1-fold1`` -> a :class:`PlannerSpec` of each."""
+    return tuple(PlannerSpec(name) for name in items(text))
+
+
+@dataclass(frozen=True)
+class Ranking(Spec):
+    """The states :func:`~sslnbv.evaluation.ranking.ranking_quality` ranks the views in
+    (``sslnbv ranking``)."""
+
+    planners: tuple[PlannerSpec, ...] = option(parse=planner_list)
+    """Planners that score views, e.g. voxel,sslnbv@s1-fold1 (NAME@CHECKPOINT)."""
+    fold: int = option(1, low=1)
+    """Fold whose test plants give the states."""
+    reps: int = option(12, low=1)
+    """Cycles; each gives n - 1 states."""
+    steps: int | None = option(None, low=1, cli=False)
+    """States per cycle: after 1 .. steps random views (default n - 1)."""
+    seed: int = option(0, low=0)
+    """Seed of the run."""
+
+
+@dataclass(frozen=True)
+class Show(Spec):
+    """The cycle :func:`~sslnbv.evaluation.show.show_cycle` draws (``sslnbv show``);
+    ``seed`` picks the plant pose, the start view and the planner's generator."""
+
+    plant: str = option()
+    """Built-in id (T3), toy, or a mesh file."""
+    views: int | None = None
+    """Views of the cycle (default: n)."""
+    seed: int = option(0, low=0)
+    """Seed of the run."""
+    units: str | None = None
+    """m or mm, where a mesh file does not say."""
+    rerun: Path | None = None
+    """Also log to this Rerun .rrd."""

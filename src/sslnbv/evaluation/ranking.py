@@ -22,7 +22,6 @@ A few states are enough to compare IG predictors without running whole evaluatio
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +30,9 @@ from scipy import stats
 from sslnbv.env import CycleState
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import plan_episodes
+from sslnbv.evaluation.protocol import Ranking
 from sslnbv.evaluation.stats import mean_ci95
-from sslnbv.planners.base import Planner, PlannerSpec
+from sslnbv.planners.base import Planner
 from sslnbv.world.scenarios import Scenario
 
 METRICS = ("spearman", "top1", "top3", "gain_ratio")
@@ -60,10 +60,9 @@ def _scores(planner: Planner, state: CycleState) -> np.ndarray:
     return np.asarray(gains, dtype=np.float64)
 
 
-def ranking_quality(scenario: Scenario, specs: Sequence[PlannerSpec], fold: int,
-                    reps: int = 12, steps: int | None = None, seed: int = 0) -> dict:
-    """Rank measures of every planner of ``specs`` on the same states of ``reps`` cycles
-    of ``fold``'s test plants, each after 1 .. ``steps`` random views (default n - 1).
+def ranking_quality(scenario: Scenario, ranking: Ranking) -> dict:
+    """Rank measures of every planner of ``ranking`` on the same states of its ``reps``
+    cycles of its ``fold``'s test plants, each after 1 .. ``steps`` random views.
 
     Returns ``{"planners": {label: {metric: mean, metric_ci95: half-width}}, "random":
     {"gain_ratio": ...}, "states": int}``; the learned planners' checkpoints must not have
@@ -71,13 +70,14 @@ def ranking_quality(scenario: Scenario, specs: Sequence[PlannerSpec], fold: int,
     """
     from sslnbv.evaluation.crossval import check_unseen
 
+    specs, fold, reps, seed = ranking.planners, ranking.fold, ranking.reps, ranking.seed
     test = scenario.test_plants(fold)
     for spec in specs:
         if spec.checkpoint:
             check_unseen(Path(spec.fold_checkpoint(fold) or ""), test)
     planners = [spec.build(fold) for spec in specs]
     factory = CycleFactory(scenario, test, label="count")
-    steps = steps or scenario.n_views - 1
+    steps = ranking.steps or scenario.n_views - 1
     rows: dict[str, list[dict[str, float]]] = {spec.label: [] for spec in specs}
     chance = []
     for episode in plan_episodes(scenario, {fold: test}, reps, seed):

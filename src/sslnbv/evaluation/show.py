@@ -34,6 +34,7 @@ from scipy.spatial import cKDTree
 from sslnbv.env.cycle import CycleState
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import Episode, plan_episodes, start_episode
+from sslnbv.evaluation.protocol import Show
 from sslnbv.files import atomic_write_text, held_directory
 from sslnbv.geometry.pose import Pose
 from sslnbv.planners.base import Planner, make_planner
@@ -82,21 +83,16 @@ class ShownCycle:
         return self.candidates[view].position_m
 
 
-def show_cycle(scenario: Scenario, plant: str, planner: str, out_dir: Path, *,
-               checkpoint: Path | None = None, seed: int = 0, views: int | None = None,
-               units: str | None = None, rerun: Path | None = None) -> dict:
-    """Run one cycle of ``plant`` with ``planner`` and write its pictures to ``out_dir``.
-
-    ``seed`` picks the plant pose, the start view and the planner's generator; ``views``
-    is the cycle's length (default: the scenario's n). Returns what ``show.json`` holds.
-    """
+def show_cycle(scenario: Scenario, show: Show, planner: str, out_dir: Path,
+               checkpoint: Path | None = None) -> dict:
+    """Run the cycle of ``show`` with ``planner`` and write its pictures to ``out_dir``;
+    returns what ``show.json`` holds."""
+    plant, seed, rerun = show.plant, show.seed, show.rerun
     if rerun is not None:
         rerun_module()  # fail before any work
-    scenario = _with_views(scenario, views)
-    if seed < 0:
-        raise ValueError(f"seed must be at least 0, got {seed}")
+    scenario = _with_views(scenario, show.views)
     chosen = _planner(planner, checkpoint)
-    factory = CycleFactory(scenario, (plant,), units=units)
+    factory = CycleFactory(scenario, (plant,), units=show.units)
     factory.check_plants()
     episode = plan_episodes(scenario, {1: (plant,)}, 1, seed)[0]
     shown = record_cycle(factory, episode, chosen)

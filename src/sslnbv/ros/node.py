@@ -17,7 +17,7 @@ then plans over those captures.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +31,7 @@ from sslnbv.planners.base import Planner, PlannerSpec, make_planner
 from sslnbv.ray_support import Execution
 from sslnbv.ros.convert import fill_cloud, fill_pose, fill_stamp
 from sslnbv.ros.driver import SENSOR_SPEC, ensure_node, make_sensor
-from sslnbv.ros.params import OPTICAL_IN_BODY, RosParams
+from sslnbv.ros.params import OPTICAL_IN_BODY, RosParams, TrainRequest
 from sslnbv.ros.runtime import require_ros
 from sslnbv.world.scenarios import Scenario
 
@@ -103,16 +103,6 @@ class ShownPlanner(Planner):
         log.info("view %d/%d: candidate %d, IG %.4f%s, %d points", len(state.history),
                  self.cycle.n_views, state.history[-1], state.ig[-1], r,
                  len(state.accumulated))
-
-
-@dataclass(frozen=True)
-class TrainRequest:
-    """Online SSL-NBV training over the robot (``sslnbv train --sensor``'s arguments)."""
-
-    iterations: int | None = None
-    preset: str = "paper"
-    resume: bool = False
-    fold: int = 1
 
 
 def start_node(argv: list[str] | None) -> Any:

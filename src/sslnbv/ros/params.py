@@ -85,3 +85,17 @@ class ArmModel(Spec):
     """Transforms per second while moving."""
     late_tf_s: float = option(0.3, low=0.0, cli=False)
     """Delay of the transform under a ``late-tf`` fault."""
+
+
+@dataclass(frozen=True)
+class TrainRequest(Spec):
+    """Online SSL-NBV training over the robot (``sslnbv ros-node --train``)."""
+
+    iterations: int | None = option(None, low=1)
+    """--train: iterations T."""
+    preset: str = "paper"
+    """--train: paper, fast or tiny."""
+    resume: bool = False
+    """--train: continue the run in --out."""
+    fold: int = option(1, low=1, cli=False)
+    """The scenario's fold whose training plants the run learns on."""

@@ -35,6 +35,7 @@ from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.pose import Pose
 from sslnbv.ros.convert import fill_cloud, fill_stamp, fill_transform
 from sslnbv.ros.params import OPTICAL_IN_BODY, ArmModel, RosParams
+from sslnbv.spec import Spec, option
 from sslnbv.world.scenarios import Scenario
 from sslnbv.world.sensor import DepthCamera, RaycastScene, place_mesh
 
@@ -319,18 +320,37 @@ def run_sim_node(world: SimWorld, params: RosParams | None = None,
         rospy.signal_shutdown("done")
 
 
-def simulated_robot(scenario: Scenario, plant: str, arm: ArmModel,
-                    image_px: tuple[int, int] = (0, 0), seed: int = 0, theta_deg: float = 0.0,
-                    faults: tuple[str, ...] = (), tour: bool = False,
+@dataclass(frozen=True)
+class SimScene(Spec):
+    """What the camera of :func:`simulated_robot` meets (``sslnbv ros-sim``)."""
+
+    plant: str = "RT1"
+    """The plant standing before a planner asks for another (a built-in id or a mesh)."""
+    theta_deg: float = option(0.0, flag="theta")
+    """Its rotation about z, degrees."""
+    width_px: int = option(0, low=0, flag="width")
+    """Depth image width, px (0: the scenario's)."""
+    height_px: int = option(0, low=0, flag="height")
+    """Its height, px (0: the scenario's)."""
+    fault: tuple[str, ...] = option((), multiple=True)
+    """KIND:GOAL, e.g. ignore:3 (ignore, unreachable, no-tf, late-tf, wrong-frame);
+    repeatable."""
+    tour: bool = False
+    """Visit every candidate once, then exit."""
+    seed: int = option(0, low=0)
+    """Seed of the depth and pose noise."""
+
+
+def simulated_robot(scenario: Scenario, arm: ArmModel, scene: SimScene = SimScene(),
                     argv: list[str] | None = None) -> None:
-    """``sslnbv ros-sim``: serve ``plant`` before ``scenario``'s camera on an ``arm``;
-    ``image_px`` (width, height; 0: the scenario's), ``faults`` as ``KIND:GOAL``."""
+    """``sslnbv ros-sim``: serve ``scene`` before ``scenario``'s camera on an ``arm``."""
     from dataclasses import replace
 
     from sslnbv.ros.runtime import require_ros
 
     require_ros()
-    camera = replace(scenario.camera, width_px=image_px[0] or scenario.camera.width_px,
-                     height_px=image_px[1] or scenario.camera.height_px)
-    world = SimWorld(scenario, plant, camera, arm, seed, theta_deg)
-    run_sim_node(world, faults=tuple(Fault.parse(f) for f in faults), tour=tour, argv=argv)
+    camera = replace(scenario.camera, width_px=scene.width_px or scenario.camera.width_px,
+                     height_px=scene.height_px or scenario.camera.height_px)
+    world = SimWorld(scenario, scene.plant, camera, arm, scene.seed, scene.theta_deg)
+    run_sim_node(world, faults=tuple(Fault.parse(f) for f in scene.fault), tour=scene.tour,
+                 argv=argv)

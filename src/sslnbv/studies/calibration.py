@@ -11,16 +11,19 @@ from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import plan_episodes, run_episodes, summary_of
 from sslnbv.evaluation.stats import views_to_text
 from sslnbv.progress import progress_bar
+from sslnbv.studies.config import Calibration
 from sslnbv.world.scenarios import Scenario, get_scenario
 
 CLASSES = {"A": tuple(f"T{i}" for i in range(1, 6)), "B": tuple(f"T{i}" for i in range(6, 11))}
 PLANNERS = ("random", "oracle")
 
 
-def calibrate_plants(reps: int = 20, seed: int = 0, workers: int | None = None,
+def calibrate_plants(calibration: Calibration | None = None,
                      scenario: Scenario | None = None) -> dict:
     """Random and Oracle curves per class, and whether the difficulty targets hold."""
     scen = scenario or get_scenario("s1")
+    calibration = calibration or Calibration()
+    reps, seed, workers = calibration.reps, calibration.seed, calibration.workers or None
     report: dict = {"scenario": scen.name, "reps_per_class": reps, "classes": {}}
     with progress_bar("calibrating", len(CLASSES) * len(PLANNERS) * reps) as progress:
         for cls, plants in CLASSES.items():

@@ -12,7 +12,6 @@ Three parts, a few minutes on two CPU cores, all written to ``OUT/report.md``:
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,36 +28,14 @@ from sslnbv.evaluation.harness import (
 from sslnbv.evaluation.stats import mean_ci95, paired_comparison, views_to_text
 from sslnbv.learning.checkpoint import checkpoint_label
 from sslnbv.progress import progress_bar
+from sslnbv.studies.config import DemoConfig
 from sslnbv.world.scenarios import get_scenario
 
 
-@dataclass(frozen=True)
-class DemoConfig:
-    """What the demo runs; the defaults took 250-270 s on two cores (`make demo` after set-up;
-    most of it the planners' 200 cycles, in one pool of two workers)."""
-
-    network: str = "s1-fold1"
-    """The shipped network (:mod:`sslnbv.learning.pretrained`) of S1 fold ``fold``."""
-    fold: int = 1
-    """S1 fold whose test plants the planners meet."""
-    cycles: int = 50
-    """Paired cycles per planner: the paper's 50 per fold. Fewer cannot tell the shipped
-    network from Pre-defined: on fold 1 they differ by 0.015 AUC with a paired SD of about
-    0.04, so 20 cycles detect it with a power of about 40 %, 50 with about 80 %."""
-    baselines: tuple[str, ...] = ("random", "predefined", "voxel")
-    """Classic planners to beat."""
-    finetune_iterations: int = 100
-    """Online SSL-NBV iterations on S2 (robot motions, one weak label each)."""
-    finetune_eval_every: int = 50
-    """Iterations between two points of the fine-tuning learning curve."""
-    finetune_eval_cycles: int = 6
-    """Cycles of S2's test pepper per point of the learning curve (the same for each)."""
-
-
-def run_demo(out_dir: Path, seed: int = 0, workers: int | None = None,
-             cfg: DemoConfig | None = None) -> Path:
+def run_demo(out_dir: Path, cfg: DemoConfig | None = None) -> Path:
     """Run the three parts of the demo and write ``out_dir/report.md``."""
     cfg = cfg or DemoConfig()
+    seed, workers = cfg.seed, cfg.workers or None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     comparison = compare_planners(cfg, out_dir, seed, workers)
@@ -154,12 +131,11 @@ def plot_learning_curve(curve: list[tuple[int, float, float]], path: Path,
 
 def scan_pictures(cfg: DemoConfig, out_dir: Path, seed: int) -> list[str]:
     """PNGs of one scan of a test plant by the shipped network (``sslnbv show``)."""
-    from sslnbv.evaluation.show import show_cycle
+    from sslnbv.evaluation.show import Show, show_cycle
 
     s1 = get_scenario("s1")
-    plant = s1.test_plants(cfg.fold)[0]
-    shown = show_cycle(s1, plant, "sslnbv", out_dir / "scan", seed=seed,
-                       checkpoint=Path(cfg.network))
+    shown = show_cycle(s1, Show(s1.test_plants(cfg.fold)[0], seed=seed), "sslnbv",
+                       out_dir / "scan", Path(cfg.network))
     return [f"scan/{name}" for name in shown["pictures"].values()]
 
 

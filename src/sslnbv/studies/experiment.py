@@ -44,6 +44,7 @@ from sslnbv.learning.checkpoint import CHECKPOINT_NAME
 from sslnbv.learning.train import offline_annotations, train_method
 from sslnbv.planners.base import PlannerSpec
 from sslnbv.ray_support import Execution
+from sslnbv.studies.config import Experiment
 from sslnbv.studies.efficiency import (
     annotation_efficiency,
     efficiency_markdown,
@@ -101,28 +102,21 @@ BUDGETS = {
 }
 
 
-def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0,
-                   execution: Execution = Execution(), init: Path | None = None,
-                   scenario: Scenario | None = None, force: bool = False,
-                   folds: tuple[int, ...] | None = None,
-                   init_pcnbv: Path | None = None) -> Path:
-    """Run experiment ``name`` (s1, s2, rw) and write ``out_dir/report.md``.
-
-    ``init`` and ``init_pcnbv`` (s2, rw): the S1 SSL-NBV and PC-NBV networks to start
-    from; each one not given is trained at the budget first.
-
-    ``folds`` replaces the budget's folds (``fast``: fold 1 only): a rerun with more
-    folds into the same ``out_dir`` keeps the folds already done and adds the others.
+def run_experiment(experiment: Experiment, out_dir: Path, scenario: Scenario | None = None
+                   ) -> Path:
+    """Run ``experiment`` and write ``out_dir/report.md``.
 
     ``scenario`` replaces the named scenario's world (its plants and folds, say) while
     keeping the experiment's protocol. The evaluations and the folds' training runs run
-    on ``execution``'s backend (worker processes here, or Ray tasks on a cluster). A rerun into
-    ``out_dir`` resumes: finished training runs and cycles are kept, unless ``force``
-    (:attr:`Budget.redo`).
+    on the experiment's ``execution`` backend (worker processes here, or Ray tasks on a
+    cluster). A rerun into ``out_dir`` resumes: finished training runs and cycles are
+    kept, unless ``force`` (:attr:`Budget.redo`).
     """
+    name, budget, seed, folds = (experiment.name, experiment.budget, experiment.seed,
+                                 experiment.folds)
     if budget not in BUDGETS:
         raise ValueError(f"unknown budget {budget!r}; choose one of {', '.join(BUDGETS)}")
-    b = replace(BUDGETS[budget], redo=force)
+    b = replace(BUDGETS[budget], redo=experiment.force)
     out_dir = Path(out_dir)
     scenario = scenario or get_scenario(name)
     if folds is not None:
@@ -134,10 +128,11 @@ def run_experiment(name: str, out_dir: Path, budget: str = "fast", seed: int = 0
     if b.camera is not None:
         scenario = replace(scenario, camera=b.camera)
     runner = {"s1": _s1, "s2": _s2, "rw": _rw}[name]
-    starts = {m: Path(c) for m, c in (("sslnbv", init), ("pcnbv", init_pcnbv)) if c}
+    starts = {m: Path(c) for m, c in (("sslnbv", experiment.init),
+                                      ("pcnbv", experiment.init_pcnbv)) if c}
     for method, ckpt in starts.items():
         _check_start(method, ckpt)
-    sections = runner(scenario, b, out_dir, seed, execution, starts)
+    sections = runner(scenario, b, out_dir, seed, experiment.execution, starts)
     return write_report(out_dir, scenario, budget, sections)
 
 
