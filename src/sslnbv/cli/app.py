@@ -71,17 +71,16 @@ def _fail(err: BaseException, code: int) -> typer.Exit:
     return typer.Exit(code)
 
 
-def _in_flag_terms(err: BaseException, params: dict[str, Any]) -> BaseException:
+def _in_flag_terms(err: BaseException, flags: dict[str, str]) -> BaseException:
     """A library error in the flags the user typed: a parameter of the command that opens
-    it (``views 33 out of range`` -> ``--views 33 ...``), or one with an underscore
-    anywhere (``allow_seen_plants`` -> ``--allow-seen-plants``)."""
+    it (``views 33 out of range`` -> ``--views 33 ...``), or one with an underscore or its
+    spec's name anywhere (``allow_seen_plants``, ``EvalConfig.reps`` -> ``--reps``)."""
     text = original = describe_error(err)
-    for name in params:
-        flag = "--" + name.replace("_", "-")
+    for name, flag in flags.items():
         if text.startswith(f"{name} "):
             text = f"{flag} {text[len(name) + 1:]}"
-        if "_" in name:
-            text = re.sub(rf"(?<![\w-]){name}(?!\w)", flag, text)
+        if "_" in name or "." in name:
+            text = re.sub(rf"(?<![\w.-]){re.escape(name)}(?!\w)", flag, text)
     return err if text == original else ValueError(text)
 
 
@@ -93,6 +92,7 @@ def command(fn: Callable[..., Any] | None = None, /, hide: tuple[str, ...] = (),
     if fn is None:
         return functools.partial(command, hide=hide, defaults=defaults, **specs)
     options = with_specs(hide, defaults, **specs)(fn)
+    flags = options.flags  # type: ignore[attr-defined]
 
     @functools.wraps(options)
     def run(*args: Any, **kwargs: Any) -> Any:
@@ -101,7 +101,7 @@ def command(fn: Callable[..., Any] | None = None, /, hide: tuple[str, ...] = (),
         except (typer.Exit, typer.Abort, KeyboardInterrupt):
             raise
         except USER_ERRORS as err:
-            raise _fail(_in_flag_terms(err, kwargs), 2) from None
+            raise _fail(_in_flag_terms(err, flags), 2) from None
         except Exception as err:  # noqa: BLE001 - a bug: one line here, traceback logged
             raise _fail(err, 1) from None
 

@@ -79,12 +79,16 @@ def _help(owner: type, f: Any) -> str:
     return text
 
 
-def _in_flags(err: ValueError, cls: type) -> ValueError:
-    """``err`` with a field's name (``EvalConfig.reps``) as the flag the user typed."""
-    text = str(err)
-    for path, f in flat_fields(cls):
-        text = text.replace(f"{_owner(cls, path).__name__}.{f.name} ", f"{_flag(f)} ")
-    return ValueError(text)
+def _flags(own: list[inspect.Parameter], specs: dict[str, type], offered: set[str]
+           ) -> dict[str, str]:
+    """The flag of each parameter, by its name and, for a field, by its owner's name too
+    (``EvalConfig.reps``: ``--reps``; ``PlannerSpec.name`` and ``name``: ``--planner``)."""
+    flags = {p.name: "--" + p.name.replace("_", "-") for p in own}
+    for cls in specs.values():
+        for path, f in flat_fields(cls):
+            if f.name in offered:
+                flags[f.name] = flags[f"{_owner(cls, path).__name__}.{f.name}"] = _flag(f)
+    return flags
 
 
 def _owner(cls: type, path: tuple[str, ...]) -> type:
@@ -97,7 +101,7 @@ def with_specs(hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = Non
                **specs: type) -> Callable[[Callable], Callable]:
     """Decorate a command whose parameters named in ``specs`` are those specs: the
     command line offers their fields instead (but those in ``hide``; ``defaults``: the
-    command's own defaults of some)."""
+    command's own defaults of some). The command's ``flags`` name each parameter's flag."""
 
     def wrap(fn: Callable) -> Callable:
         hints = typing.get_type_hints(fn)
@@ -109,16 +113,13 @@ def with_specs(hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = Non
             raise TypeError(f"{fn.__name__}: two options share a name in {params}")
 
         @functools.wraps(fn)
-        def run(**kwargs: Any) -> Any:
-            built = {}
-            for name, cls in specs.items():
-                try:  # a flag's text is parsed by its field (option(parse=...))
-                    built[name] = build_specs((cls,), {p.name: kwargs.pop(p.name)
-                                                       for p in added[name]})[0]
-                except ValueError as err:
-                    raise _in_flags(err, cls) from None
+        def run(**kwargs: Any) -> Any:  # a flag's text is parsed by its field (parse=...)
+            built = {name: build_specs((cls,), {p.name: kwargs.pop(p.name)
+                                                for p in added[name]})[0]
+                     for name, cls in specs.items()}
             return fn(**kwargs, **built)
 
+        run.flags = _flags(own, specs, {p.name for p in params})  # type: ignore[attr-defined]
         run.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
         run.__annotations__ = {}  # those of the signature: resolved here, not strings
         return run
