@@ -72,6 +72,8 @@ def test_the_average_is_the_mean_network_with_its_own_batchnorm(snapshots, tmp_p
 def test_averaging_refuses_one_checkpoint_and_other_runs(snapshots, tmp_path):
     with pytest.raises(ValueError, match="at least two"):
         average_checkpoints(snapshots[:1], tmp_path / "a.pt")
+    with pytest.raises(ValueError, match=f"out {tmp_path} is a folder"):
+        average_checkpoints(snapshots, tmp_path)
     other = tmp_path / "other"
     five_views = functools.partial(FakeCycle, n_candidates=5)
     train_sslnbv(ssl_config("tiny", iterations=4), five_views, other, 0)

@@ -167,8 +167,6 @@ def average(checkpoints: list[Path] = typer.Argument(..., help="One run's snapsh
     """Average a run's snapshots into one network (SWA); BatchNorm measured again."""
     from sslnbv.learning.averaging import average_checkpoints
 
-    if out.is_dir():
-        raise ValueError(f"--out {out} is a folder; give a checkpoint file")
     r = average_checkpoints(list(checkpoints), out)
     output(r, json_out, f"averaged the networks at iterations "
            f"{', '.join(str(s['iteration']) for s in r['averaged_from'])}; BatchNorm "

@@ -105,8 +105,11 @@ def average_checkpoints(paths: list[str | Path], out: str | Path,
     ------
     ValueError
         Fewer than two checkpoints, checkpoints of different runs (:func:`run_identity`),
-        methods, view sets or network shapes, or a last one without its replay buffer.
+        methods, view sets or network shapes, a last one without its replay buffer, or
+        ``out`` a folder.
     """
+    if Path(out).is_dir():
+        raise ValueError(f"out {out} is a folder; give a checkpoint file")
     if len(paths) < 2:
         raise ValueError(f"averaging needs at least two checkpoints, got {len(paths)}")
     device = device or torch.device("cpu")
