@@ -100,9 +100,10 @@ def assert_one_line_error(code: int, out: str, *needles: str) -> None:
 TRAIN = ("train", "--preset", "tiny", "--plants", "toy", "--iterations", "2")
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory):
-    """A finished tiny SSL-NBV run on the toy plant (S1's 33 views)."""
+    """A finished tiny SSL-NBV run on the toy plant (S1's 33 views); read it, or copy it
+    (``run_copy``) to change it."""
     run = tmp_path_factory.mktemp("runs") / "run"
     code, out = invoke(*TRAIN, "--out", run)
     assert code == 0, out

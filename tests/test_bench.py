@@ -13,6 +13,8 @@ from sslnbv.bench.measure import ITERATION_STEPS, PRESETS, RATIO_TARGETS, TARGET
 from sslnbv.bench.table import STEP_LABELS, render_bench
 from sslnbv.evaluation.timing import median_time
 
+pytestmark = pytest.mark.slow  # the whole quick bench in its own process: make check skips it
+
 SECONDS = ("ig_prediction_pcnbv_s", "ig_prediction_voxel_s", "capture_s", "novelty_s",
            "gemm_gflops", "gemm_gflops_bf16", "train_step_paper_s", "train_step_fast_s",
            "iteration_fast_s", "ig_prediction_shipped_s", "ig_prediction_shipped_votes_s",

@@ -5,9 +5,8 @@ README and of docs/ resolving to a file of the repository, and the generated CLI
 
 from __future__ import annotations
 
+import importlib.util
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -64,6 +63,11 @@ def test_the_docs_name_no_path_of_a_particular_machine(path):
 
 
 def test_the_cli_reference_is_up_to_date():
-    run = subprocess.run([sys.executable, str(ROOT / "scripts" / "cli_reference.py"), "--check"],
-                         capture_output=True, text=True, cwd=ROOT)
-    assert run.returncode == 0, run.stdout + run.stderr
+    """What ``scripts/cli_reference.py --check`` compares, here in this process."""
+    spec = importlib.util.spec_from_file_location("cli_reference",
+                                                  ROOT / "scripts" / "cli_reference.py")
+    assert spec is not None and spec.loader is not None
+    reference = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(reference)
+    assert reference.render() == reference.TARGET.read_text(), \
+        "docs/cli.md is stale: run python scripts/cli_reference.py"

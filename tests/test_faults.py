@@ -81,6 +81,7 @@ def test_a_bad_shape_is_a_fault(make_cycle):
     assert cycle.reset(0).ig == [0.0] and cycle.faults == 1
 
 
+@pytest.mark.slow  # trains 100 iterations: a rate over a hundred captures
 def test_a_tiny_run_with_5_percent_capture_faults_finishes_and_counts_them(tmp_path,
                                                                            small_s1):
     factory = CycleFactory(small_s1, ("toy",))
