@@ -20,6 +20,7 @@ def world(small_s1):
     return replace(small_s1, n_views=4)
 
 
+@pytest.mark.slow  # starts a pool of worker processes (each imports torch)
 def test_two_workers_give_the_cycles_of_one(tmp_path, world, monkeypatch):
     monkeypatch.setattr(harness, "MIN_EPISODES_PER_POOL", 2)  # a pool for 4 cycles
     done = []
@@ -39,6 +40,7 @@ def _power_and_pid(base: int, exponent: int) -> tuple[int, int]:
     return base ** exponent, os.getpid()
 
 
+@pytest.mark.slow  # starts worker processes (each imports torch)
 def test_the_local_backend_runs_an_experiments_folds_in_their_own_processes():
     # an experiment's training runs, one call per fold, side by side; results in call order
     results = LocalBackend(2).map(_power_and_pid, [(2, 3), (3, 2), (2, 10)])
