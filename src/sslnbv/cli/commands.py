@@ -8,17 +8,21 @@ from pathlib import Path
 
 import typer
 
-from sslnbv.bench.measure import Bench
+from sslnbv.bench.measure import Bench, run_bench
+from sslnbv.bench.table import render_bench
 from sslnbv.cli.app import command, output
-from sslnbv.env.factory import Collect, Scan
+from sslnbv.env.factory import Collect, Scan, collect_plants, scan_views
 from sslnbv.evaluation.protocol import Comparison, EvalConfig, Ranking, Show
+from sslnbv.files import check_folder
+from sslnbv.geometry.cloud import write_ply
 from sslnbv.learning.config import ActorConfig, TrainSpec
 from sslnbv.planners.base import PlannerSpec
 from sslnbv.progress import console, print_table
 from sslnbv.ray_support import Execution
 from sslnbv.spec import items
 from sslnbv.studies.config import Calibration, DemoConfig, Experiment
-from sslnbv.world.rosbag import BagTopics
+from sslnbv.world.plants import list_plants
+from sslnbv.world.rosbag import BagTopics, bag_to_dataset
 from sslnbv.world.scenarios import WorldSpec
 
 JSON = typer.Option(False, "--json", help="Print one JSON object on stdout.")
@@ -36,7 +40,6 @@ def plants(calibration: Calibration, json_out: bool = JSON,
            ) -> None:
     """List the built-in plant models (T1-T10 tomato, RT1-RT3, P1-P3 pepper)."""
     from sslnbv.studies.calibration import calibrate_plants, calibration_table
-    from sslnbv.world.plants import list_plants
 
     rows = list_plants()
     report = calibrate_plants(calibration) if calibrate else None
@@ -53,9 +56,6 @@ def plants(calibration: Calibration, json_out: bool = JSON,
 def scan(world: WorldSpec, scan: Scan, json_out: bool = JSON,
          out: Path | None = typer.Option(None, help="Write the fused cloud to this PLY.")) -> None:
     """Simulate the camera (or drive the --sensor) at candidate views and fuse the clouds."""
-    from sslnbv.env.factory import scan_views
-    from sslnbv.geometry.cloud import write_ply
-
     if out is not None and out.is_dir():
         raise IsADirectoryError(f"--out {out} is a folder; give a PLY file name")
     state = scan_views(world.build(), scan)
@@ -71,8 +71,6 @@ def scan(world: WorldSpec, scan: Scan, json_out: bool = JSON,
 def collect(world: WorldSpec, collect: Collect,
             out: Path = typer.Option(..., help="Dataset directory to write.")) -> None:
     """Write a pre-collected dataset: every candidate view of every plant pose."""
-    from sslnbv.env.factory import collect_plants
-
     n = collect_plants(world.build(), collect, out)
     console.print(f"dataset written to {out} ({n} plant poses)")
 
@@ -86,7 +84,6 @@ def evaluate(world: WorldSpec, planner: PlannerSpec, config: EvalConfig, json_ou
     --out runs only the cycles not finished yet."""
     from sslnbv.evaluation.crossval import run_evaluation
     from sslnbv.evaluation.stats import summary_line
-    from sslnbv.files import check_folder
 
     others = [Path(d) for d in items(compare or "")]
     summary = run_evaluation(world.build(), planner, check_folder(out), config, others)
@@ -179,7 +176,6 @@ def experiment(experiment: Experiment,
                ) -> None:
     """Run a whole experiment of the paper: training, every planner, report.md; a rerun
     into --out resumes from what it holds."""
-    from sslnbv.files import check_folder
     from sslnbv.studies.experiment import run_experiment
 
     console.print(f"report written to {run_experiment(experiment, check_folder(out))}")
@@ -192,7 +188,6 @@ def sweep(execution: Execution, json_out: bool = JSON,
           ) -> None:
     """Train and evaluate a grid of (scenario, method, label, preset, seed): one table with
     paired tests against the spec's baseline; a rerun into --out resumes."""
-    from sslnbv.files import check_folder
     from sslnbv.studies.sweep import read_spec, run_sweep
 
     table = run_sweep(read_spec(spec), check_folder(out), execution)
@@ -206,7 +201,6 @@ def demo(demo: DemoConfig,
          out: Path = typer.Option(Path("demo-out"), help="Where the report goes.")) -> None:
     """The shipped SSL-NBV network against the classic planners on unseen tomatoes, online
     fine-tuning on peppers, pictures of a scan: report.md in a few minutes."""
-    from sslnbv.files import check_folder
     from sslnbv.studies.demo import run_demo
 
     report = run_demo(check_folder(out), demo)
@@ -217,9 +211,6 @@ def demo(demo: DemoConfig,
 def bench(bench: Bench, json_out: bool = JSON) -> None:
     """The speed table: IG prediction per planner, capture, novelty, an iteration, a
     training step, against this machine's GEMM rate (Table 1)."""
-    from sslnbv.bench.measure import run_bench
-    from sslnbv.bench.table import render_bench
-
     result = run_bench(bench)
     output(result, json_out, *render_bench(result))
 
@@ -230,8 +221,6 @@ def import_bag(world: WorldSpec, topics: BagTopics,
                out: Path = typer.Option(..., help="Dataset directory to write.")) -> None:
     """Import a ROS bag (PointCloud2 or depth + CameraInfo, /tf, /tf_static) as a dataset;
     --scenario's filters are applied (default here: rw) and --views-file is in --frame."""
-    from sslnbv.world.rosbag import bag_to_dataset
-
     scen = world.build()
     matched = bag_to_dataset(bag, out, scen, topics)
     missing = sorted(set(range(scen.n_candidates)) - set(matched))

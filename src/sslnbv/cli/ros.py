@@ -11,7 +11,7 @@ from sslnbv.evaluation.protocol import EvalConfig
 from sslnbv.planners.base import PlannerSpec
 from sslnbv.progress import console
 from sslnbv.ros.params import ArmModel, TrainRequest
-from sslnbv.ros.sim import SimScene
+from sslnbv.ros.sim import SimScene, simulated_robot
 from sslnbv.world.scenarios import WorldSpec
 
 ROS_ARGS = typer.Argument(None, help="ROS remappings and private parameters, e.g. "
@@ -23,8 +23,6 @@ RW = {"scenario": "rw"}
 def ros_sim(world: WorldSpec, arm: ArmModel, scene: SimScene,
             ros_args: list[str] | None = ROS_ARGS) -> None:
     """A simulated arm with a depth camera as a ROS node (goals in, clouds and TF out)."""
-    from sslnbv.ros.sim import simulated_robot
-
     simulated_robot(world.build(), arm, scene, ros_args)
 
 
