@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sslnbv.evaluation.crossval import load_summaries
 from sslnbv.evaluation.harness import read_runs_csv
+from sslnbv.evaluation.protocol import Comparison
 from sslnbv.evaluation.stats import (
     pad_curves,
     paired_comparison,
@@ -135,6 +135,8 @@ def comparison_rows(dirs: list[Path], names: list[str] | None = None,
     the same target organ (``summary.json``'s ``target``), each row of R also holds
     ``target``: that organ's R compared the same way, over the cycles that have it.
     """
+    from sslnbv.evaluation.crossval import load_summaries  # torch: not for the CLI's start
+
     summaries = load_summaries([first_fold_dir(d) for d in dirs])
     names = names or [s.get("label") or s["planner"] for s in summaries]
     rows = _rows(dirs, names, against, folds, column)
@@ -222,3 +224,19 @@ def plot_comparison(rows: list[dict], first_dir: Path, out: Path, title: str | N
     summaries = [{**r["summary"], **(r["travel"] or {}), "label": r["name"],
                   "scenario": scenario} for r in rows]
     return (plot_recon_and_distance if distance else plot_recon_curves)(summaries, out, title)
+
+
+def compare_results(comparison: Comparison) -> list[dict]:
+    """:func:`comparison_rows` of ``comparison``'s directories (``sslnbv compare``,
+    ``sslnbv plot``)."""
+    c = comparison
+    return comparison_rows([Path(d) for d in c.dirs], list(c.names) or None, c.against,
+                           list(c.folds or ()) or None, c.column)
+
+
+def comparison_table(comparison: Comparison) -> str:
+    """:func:`comparison_markdown` of :func:`compare_results`, against the directory
+    ``comparison.against``."""
+    rows = compare_results(comparison)
+    what = "R" if comparison.column == "recon_ratio" else comparison.column
+    return comparison_markdown(rows, rows[comparison.against]["name"], what)
