@@ -58,5 +58,6 @@ nav:
       - Experiment S2: results/s2.md
       - Experiment RW: results/rw.md
       - Adaptation to a new crop: results/adaptation.md
+      - Fruit-targeted SSL-NBV: results/semantic.md
       - Ray: results/ray.md
       - Minutes to competence: results/competence.md
