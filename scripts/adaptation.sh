@@ -11,6 +11,8 @@
 #   scripts/adaptation.sh mix FOLD T            the remedy for forgetting: fine-tune on the
 #       fold's two training peppers and two of S1 fold 1's training tomatoes (T1, T6: half
 #       the cycles on the old crop), then score it on both crops
+#   scripts/adaptation.sh early FOLD            minutes to adapt: 500 motions, snapshots at
+#       250 and 500 (the train stage's first 500, kept), each scored as eval does
 #   scripts/adaptation.sh all FOLD [T]          train, eval and forget, in order
 # OUT (default runs/adapt) holds the runs, SSLNBV is the command (default .venv/bin/sslnbv),
 # WORKERS the evaluation processes (default 0: all cores).
@@ -58,11 +60,23 @@ mix() {  # T
   score "sslnbv@$d/checkpoint.pt" s1 1 "$OUT/eval/s1-fold1/mix-s2-fold$fold-$T"
 }
 
+early() {
+  local d=$OUT/train/s2-fold$fold-log_count-early k
+  if [ ! -f "$d/checkpoint-500.pt" ]; then
+    $SSLNBV train --method sslnbv --scenario s2 --fold "$fold" --preset fast --iterations 500 \
+      --init s1-fold1 --label log_count --seed 0 --set snapshot_at=250,500 --out "$d"
+  fi
+  for k in 250 500; do
+    score "sslnbv@$d/checkpoint-$k.pt" s2 "$fold" "$OUT/eval/s2-fold$fold/ft-$k"
+  done
+}
+
 case $stage in
   train) train "${1:-3000}" ;;
   eval) evaluate "$@" ;;
   forget) forget "$1" ;;
   mix) mix "$1" ;;
+  early) early ;;
   all) T=${1:-3000}; train "$T"; evaluate $(seq 1000 1000 "$T"); forget "$T" ;;
-  *) echo "usage: $0 train|eval|forget|mix|all FOLD ..." >&2; exit 2 ;;
+  *) echo "usage: $0 train|eval|forget|mix|early|all FOLD ..." >&2; exit 2 ;;
 esac
