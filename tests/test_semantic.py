@@ -13,7 +13,7 @@ import pytest
 
 from conftest import assert_one_line_error, invoke
 from sslnbv.env.cycle import ReconstructionCycle
-from sslnbv.geometry.metrics import ViewNovelty, count, roi
+from sslnbv.geometry.metrics import ViewNovelty, count, roi, roi_scaled
 from sslnbv.learning.checkpoint import load_checkpoint
 from sslnbv.world.mesh import ORGANS
 from sslnbv.world.robot import DriverError
@@ -43,6 +43,8 @@ def test_roi_label_by_hand():
     assert roi(weighted) == pytest.approx(math.log(1 + 6) + math.log(1 + 8) / 10)
     unlabelled = ViewNovelty(np.zeros((6, 3)), new, 0, 10.0)  # no point known the target
     assert roi(unlabelled) == pytest.approx(math.log(5) / 10)
+    # the scaled label: the same ranking, log_count's scale (count_scale 10.0 here)
+    assert roi_scaled(v) == pytest.approx(roi(v) / math.log(11.0))
 
 
 def test_roi_reads_the_segmenters_labels_not_the_ground_truth():

@@ -243,3 +243,11 @@ def roi(v: ViewNovelty) -> float:
     plant's break ties, a tenth as strong. Unbounded (about 10 for 20,000 new target
     points), where ``log_count`` is scaled to [0, ~1]."""
     return math.log1p(v.new_roi_weight) + math.log1p(v.new_weight) / 10
+
+
+@register_label("roi_scaled", target=True)
+def roi_scaled(v: ViewNovelty) -> float:
+    """``roi / log(1 + count_scale)``: the same ranking of views as :func:`roi` (a positive
+    constant), on ``log_count``'s [0, ~1.1] scale, so that a network trained on
+    ``log_count`` is fine-tuned towards the target without first rescaling its output."""
+    return roi(v) / math.log1p(v.count_scale)
