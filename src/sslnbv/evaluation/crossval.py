@@ -228,8 +228,7 @@ def finish_evaluation(job: EvalJob) -> dict:
     records = [job.journal.done[e] for e in job.episodes]
     extra = {"folds": list(job.sets), "test_plants": [list(s) for s in job.sets.values()],
              "wall_time_s": round(job.wall_time_s, 2), "ig_label": job.label,
-             **recorded(job.planner, "summary"), **recorded(job.config, "summary"),
-             "target": job.target}  # the config's, or the checkpoint's
+             **recorded(job.planner, "summary"), **recorded(job.config, "summary")}
     summary = write_results(job.out_dir, records, job.scenario.name, job.planner.name, extra,
                             job.target)
     job.release()

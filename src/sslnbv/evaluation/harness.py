@@ -305,9 +305,8 @@ def summary_of(records: list[CycleRecord], scenario: str, planner: str,
             "views_used_mean": round(float(np.mean([len(r.views) for r in records])), 4),
             "distance_m_mean": round(float(distance[:, -1].mean()), 6),
             "distance_m_mean_per_view": distance.mean(axis=0).round(6).tolist(),
-            "organ_final_recon_ratio": organ_final_ratios(records),
-            **({} if target is None else {"target": target,
-                                          "target_organ": organ_summary(records, target, n)})}
+            "organ_final_recon_ratio": organ_final_ratios(records), "target": target,
+            **({} if target is None else {"target_organ": organ_summary(records, target, n)})}
 
 
 def organ_summary(records: list[CycleRecord], organ: str, n: int) -> dict | None:

@@ -45,7 +45,7 @@ class EvalConfig(Spec):
     """IG label the cycles measure (runs.csv column label) and ig-oracle maximises: share
     (Eq. 2), count, log_count, growth, roi (needs target); default: the checkpoint's, else
     share."""
-    target: str | None = option(None, choices=TARGETS, record="summary")
+    target: str | None = option(None, choices=TARGETS)  # summary.json: the one used
     """Report this organ's R beside the whole plant's (views to 0.8 / 0.9, AUC) and count
     it in the roi label, e.g. fruit; default: the checkpoint's, else none."""
     sensor: str | None = option(None, record="key")
