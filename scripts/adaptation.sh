@@ -13,6 +13,9 @@
 #       the cycles on the old crop), then score it on both crops
 #   scripts/adaptation.sh early FOLD            minutes to adapt: 500 motions, snapshots at
 #       250 and 500 (the train stage's first 500, kept), each scored as eval does
+#   scripts/adaptation.sh rw FOLD T             RW: the shipped network fine-tuned on the
+#       fold's two training plants of a collected RW dataset (snapshots every 500), then
+#       it, its start and the baselines scored on 50 cycles of the fold's test plant
 #   scripts/adaptation.sh all FOLD [T]          train, eval and forget, in order
 # OUT (default runs/adapt) holds the runs, SSLNBV is the command (default .venv/bin/sslnbv),
 # WORKERS the evaluation processes (default 0: all cores).
@@ -71,12 +74,34 @@ early() {
   done
 }
 
+rw() {  # T
+  local T=$1 data=$OUT/rw-dataset d=$OUT/train/rw-fold$fold-log_count o=$OUT/eval/rw-fold$fold
+  local resume=() k
+  [ -f "$data/views.json" ] || $SSLNBV collect --scenario rw --plants RT1,RT2,RT3 --poses 4 \
+    --seed 0 --out "$data"
+  if [ ! -f "$d/checkpoint-$T.pt" ]; then
+    [ -f "$d/checkpoint.pt" ] && resume=(--resume)
+    $SSLNBV train --method sslnbv --scenario rw --fold "$fold" --dataset "$data" --preset fast \
+      --iterations "$T" --init s1-fold1 --label log_count --seed 0 \
+      --set "snapshot_at=$(seq -s, 500 500 "$T")" "${resume[@]}" --out "$d"
+  fi
+  for k in start predefined random $(seq 500 500 "$T"); do
+    [ -f "$o/$k/summary.json" ] && continue
+    case $k in
+      start) p=sslnbv@s1-fold1 ;; predefined|random) p=$k ;; *) p=sslnbv@$d/checkpoint-$k.pt ;;
+    esac
+    $SSLNBV evaluate --scenario rw --folds "$fold" --dataset "$data" --reps 50 --seed 0 \
+      --planner "$p" --workers "${WORKERS:-0}" --out "$o/$k"
+  done
+}
+
 case $stage in
   train) train "${1:-3000}" ;;
   eval) evaluate "$@" ;;
   forget) forget "$1" ;;
   mix) mix "$1" ;;
   early) early ;;
+  rw) rw "$1" ;;
   all) T=${1:-3000}; train "$T"; evaluate $(seq 1000 1000 "$T"); forget "$T" ;;
-  *) echo "usage: $0 train|eval|forget|mix|early|all FOLD ..." >&2; exit 2 ;;
+  *) echo "usage: $0 train|eval|forget|mix|early|rw|all FOLD ..." >&2; exit 2 ;;
 esac

@@ -7,9 +7,12 @@ Trains from scratch (``train_sslnbv``, preset ``fast``, label ``--label``), keep
 the network every ``--every`` iterations; then scores every copy and Voxel-NBV on the same
 ``--cycles`` test cycles (the harness's paired episodes: plant, pose, start view and sensor
 noise fixed by ``--seed``), and prints the training wall time (the run's own clock, scoring
-not included) against the AUC beside Voxel-NBV's. Reports the first copy from which every
-later one is at or above Voxel-NBV's AUC. Writes ``competence.json``, ``competence.csv``
-and ``competence.png`` into ``--out``. ``--overlap``: ``SSLConfig.overlap``.
+not included) and its CPU time against the AUC beside Voxel-NBV's. With one thread and no
+overlap the CPU time is the wall time the run takes alone on a core, so it is the figure to
+read on a shared machine (``cpu_time_min``; kept across a resume in ``train/cpu.json``).
+Reports the first copy from which every later one is at or above Voxel-NBV's AUC. Writes
+``competence.json``, ``competence.csv`` and ``competence.png`` into ``--out``.
+``--overlap``: ``SSLConfig.overlap``.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import argparse
 import csv
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -54,12 +58,19 @@ def main() -> None:
     cfg = ssl_config("fast", label=args.label, iterations=args.iterations, eval_every=0,
                      checkpoint_every=args.every, snapshot_at=marks, overlap=args.overlap)
     wall: dict[int, float] = {}
+    cpu_file = run_dir / "cpu.json"
+    cpu = {int(k): v for k, v in json.loads(cpu_file.read_text()).items()} \
+        if cpu_file.exists() else {}
+    cpu_start = time.process_time() - max(cpu.values(), default=0.0)
 
     def progress(row: dict) -> None:
-        wall[int(row["iteration"])] = float(row["wall_time_s"])
-        if int(row["iteration"]) in marks:
-            print(f"trained {row['iteration']} iterations in {row['wall_time_s'] / 60:.1f} min",
-                  flush=True)
+        it = int(row["iteration"])
+        wall[it] = float(row["wall_time_s"])
+        if it in marks:
+            cpu[it] = time.process_time() - cpu_start
+            cpu_file.write_text(json.dumps(cpu))
+            print(f"trained {it} iterations in {row['wall_time_s'] / 60:.1f} min "
+                  f"({cpu[it] / 60:.1f} CPU min)", flush=True)
 
     resume = (run_dir / "checkpoint.pt").exists()
     train_sslnbv(cfg, CycleFactory(s1, s1.training_plants(args.fold), label=args.label),
@@ -83,11 +94,13 @@ def main() -> None:
     for it in marks:
         a, cycles = auc("sslnbv", checkpoint=str(run_dir / snapshot_name(it)))
         d = cycles - voxel_cycles
-        rows.append({"iteration": it, "wall_time_min": wall[it] / 60, "auc": a,
+        rows.append({"iteration": it, "wall_time_min": wall[it] / 60,
+                     "cpu_time_min": cpu[it] / 60, "auc": a,
                      "voxel_auc": voxel_auc, "d_auc": float(d.mean()),
                      "d_auc_ci95": float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))})
-        print(f"{it:6d} it  {wall[it] / 60:6.1f} min  AUC {a:.4f}  Voxel-NBV {voxel_auc:.4f}  "
-              f"d {d.mean():+.4f} +- {rows[-1]['d_auc_ci95']:.4f}", flush=True)
+        print(f"{it:6d} it  {wall[it] / 60:6.1f} min  {cpu[it] / 60:6.1f} CPU min  AUC {a:.4f}  "
+              f"Voxel-NBV {voxel_auc:.4f}  d {d.mean():+.4f} +- {rows[-1]['d_auc_ci95']:.4f}",
+              flush=True)
     stays = next((r for i, r in enumerate(rows)
                   if all(q["auc"] >= voxel_auc for q in rows[i:])), None)
     summary = {"fold": args.fold, "label": args.label, "cycles": args.cycles,
@@ -102,7 +115,8 @@ def main() -> None:
         writer.writerows(rows)
     _plot(rows, voxel_auc, stays, args, out / "competence.png")
     print("passes Voxel-NBV and stays from " + (
-        f"iteration {stays['iteration']}, {stays['wall_time_min']:.1f} min" if stays
+        f"iteration {stays['iteration']}, {stays['wall_time_min']:.1f} min "
+        f"({stays['cpu_time_min']:.1f} CPU min)" if stays
         else "no scored copy"))
 
 
@@ -113,14 +127,14 @@ def _plot(rows: list[dict], voxel_auc: float, stays: dict | None, args, path: Pa
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    t = [r["wall_time_min"] for r in rows]
+    t = [r["cpu_time_min"] for r in rows]
     ax.errorbar(t, [r["auc"] for r in rows], yerr=[r["d_auc_ci95"] for r in rows], marker="o",
                 label="SSL-NBV, fast net (95 % CI of the paired difference)")
     ax.axhline(voxel_auc, color="k", ls="--", label=f"Voxel-NBV ({voxel_auc:.3f})")
     if stays:
-        ax.axvline(stays["wall_time_min"], color="g", ls=":",
-                   label=f"passes and stays: {stays['wall_time_min']:.1f} min")
-    ax.set_xlabel("training wall time, min")
+        ax.axvline(stays["cpu_time_min"], color="g", ls=":",
+                   label=f"passes and stays: {stays['cpu_time_min']:.1f} min")
+    ax.set_xlabel("training time alone on one core (CPU time), min")
     ax.set_ylabel(f"AUC, {args.cycles} paired test cycles")
     ax.set_title(f"S1 fold {args.fold}: minutes to competence")
     ax.legend(fontsize=7)

@@ -19,6 +19,10 @@ def test_demo_writes_its_report(tmp_path):
         assert f"]({png})" in report and (tmp_path / png).stat().st_size > 10_000
     data = json.loads((tmp_path / "demo.json").read_text())
     assert [i for i, _, _ in data["finetune_curve"]] == [0, 2, 4]
+    gain = data["finetune_gain"]  # the last copy against the start, on the same cycle
+    assert gain["n"] == 1 and abs(gain["d_auc"] - (data["finetune_curve"][-1][1]
+                                                  - data["finetune_curve"][0][1])) < 1e-9
+    assert "**Committed, the long run**" in report and "0.891 after 0" in report
     assert set(data["comparison"]["paired"]) == {"random"}
     assert data["pictures"] and all((tmp_path / p).is_file() for p in data["pictures"])
     assert "| SSL-NBV (shipped) |" in report and "p (paired t-test)" in report

@@ -41,8 +41,8 @@ class Experiment(Spec):
 
 @dataclass(frozen=True)
 class DemoConfig(Spec):
-    """What the demo runs; the defaults took 250-270 s on two cores (`make demo` after set-up;
-    most of it the planners' 200 cycles, in one pool of two workers)."""
+    """What the demo runs; the defaults fit in 4 minutes on two cores (`make demo` after
+    set-up; about half of it the planners' 120 cycles, in one pool of two workers)."""
 
     seed: int = option(0, low=0)
     """Seed of the run."""
@@ -52,17 +52,19 @@ class DemoConfig(Spec):
     """The shipped network (:mod:`sslnbv.learning.pretrained`) of S1 fold ``fold``."""
     fold: int = option(1, low=1, cli=False)
     """S1 fold whose test plants the planners meet."""
-    cycles: int = option(50, low=1, cli=False)
-    """Paired cycles per planner: the paper's 50 per fold. Fewer cannot tell the shipped
-    network from Pre-defined: on fold 1 they differ by 0.015 AUC with a paired SD of about
-    0.04, so 20 cycles detect it with a power of about 40 %, 50 with about 80 %."""
+    cycles: int = option(30, low=1, cli=False)
+    """Paired cycles per planner (the paper: 50 per fold). On fold 1 the shipped network
+    leads its closest rival, Voxel-NBV, by 0.018 AUC with a paired SD of 0.022 (the demo at 50
+    cycles), so 30 cycles resolve it with p of about 1e-4."""
     baselines: tuple[str, ...] = option(("random", "predefined", "voxel"), cli=False)
     """Classic planners to beat."""
-    finetune_iterations: int = option(100, low=1, cli=False)
-    """Online SSL-NBV iterations on S2 (robot motions, one weak label each)."""
-    finetune_eval_every: int = option(50, low=1, cli=False)
+    finetune_iterations: int = option(250, low=1, cli=False)
+    """Online SSL-NBV iterations on S2 (robot motions, one weak label each): 250 put the
+    network ahead of its start on S2 fold 1 (+0.024 AUC, p = 3e-4 over 50 cycles,
+    docs/results/adaptation.md)."""
+    finetune_eval_every: int = option(250, low=1, cli=False)
     """Iterations between two points of the fine-tuning learning curve."""
-    finetune_eval_cycles: int = option(6, low=1, cli=False)
+    finetune_eval_cycles: int = option(20, low=1, cli=False)
     """Cycles of S2's test pepper per point of the learning curve (the same for each)."""
 
 

@@ -22,7 +22,6 @@ from sslnbv.evaluation.harness import (
     EpisodeBatch,
     plan_episodes,
     run_batches,
-    run_episodes,
     summary_of,
 )
 from sslnbv.evaluation.stats import mean_ci95, paired_comparison, views_to_text
@@ -30,6 +29,10 @@ from sslnbv.learning.checkpoint import checkpoint_label
 from sslnbv.progress import progress_bar
 from sslnbv.studies.config import DemoConfig
 from sslnbv.world.scenarios import get_scenario
+
+COMMITTED_CURVE = Path(__file__).with_name("adaptation-s2-fold1.json")
+"""The long run's learning curve on S2 fold 1 (``scripts/adaptation_curve.py`` made it from
+the runs of ``scripts/adaptation.sh``; docs/results/adaptation.md)."""
 
 
 def run_demo(out_dir: Path, cfg: DemoConfig | None = None) -> Path:
@@ -39,9 +42,9 @@ def run_demo(out_dir: Path, cfg: DemoConfig | None = None) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     comparison = compare_planners(cfg, out_dir, seed, workers)
-    curve = finetune_s2(cfg, out_dir, seed)
+    adaptation = finetune_s2(cfg, out_dir, seed, workers)
     pictures = scan_pictures(cfg, out_dir, seed)
-    return write_demo_report(out_dir, cfg, comparison, curve, pictures)
+    return write_demo_report(out_dir, cfg, comparison, adaptation, pictures)
 
 
 def compare_planners(cfg: DemoConfig, out_dir: Path, seed: int, workers: int | None) -> dict:
@@ -67,12 +70,14 @@ def compare_planners(cfg: DemoConfig, out_dir: Path, seed: int, workers: int | N
     return {"test_plants": list(test), "summaries": summaries, "paired": paired}
 
 
-def finetune_s2(cfg: DemoConfig, out_dir: Path, seed: int
-                ) -> list[tuple[int, float, float]]:
-    """Fine-tune the shipped network online on S2's training peppers, keeping a copy every
-    ``finetune_eval_every`` iterations; the learning curve is each copy's AUC on the same
-    fixed cycles of S2's test pepper, never trained on (iteration 0: the S1 network), as
-    (iteration, mean AUC, 95 % CI half-width)."""
+def finetune_s2(cfg: DemoConfig, out_dir: Path, seed: int, workers: int | None
+                ) -> dict:
+    """Fine-tune the shipped network online on S2 fold 1's training peppers, keeping a copy
+    every ``finetune_eval_every`` iterations, and score each copy and the start network on
+    the same ``finetune_eval_cycles`` cycles of the test pepper, never trained on. Returns
+    the live curve as (iteration, mean AUC, 95 % CI half-width), the last copy's paired
+    difference from the start network, and the committed curve of the long run
+    (:data:`COMMITTED_CURVE`)."""
     import torch
 
     from sslnbv.learning.config import ssl_config
@@ -97,20 +102,25 @@ def finetune_s2(cfg: DemoConfig, out_dir: Path, seed: int
     episodes = plan_episodes(s2, {1: test}, cfg.finetune_eval_cycles, seed)
     factory = CycleFactory(s2, test, label=label)
     points = [(0, cfg.network)] + [(i, str(run / snapshot_name(i))) for i in ssl.snapshot_at]
+    batches = [EpisodeBatch(factory, "sslnbv", episodes, {"checkpoint": c}) for _, c in points]
+    with progress_bar("demo: scoring the fine-tuned networks on P1",
+                      len(batches) * len(episodes)) as tick:
+        results = run_batches(batches, workers, lambda *_: tick())
+    recon = [np.array([r.recon_ratio for r in records]) for records in results]
     curve = []
-    with progress_bar("demo: scoring the fine-tuned networks on P1", len(points)) as tick:
-        for iteration, ckpt in points:
-            records = run_episodes(factory, "sslnbv", episodes, {"checkpoint": ckpt}, 1)
-            mean, ci = mean_ci95(np.array([[np.mean(r.recon_ratio)] for r in records]))
-            curve.append((iteration, float(mean[0]), float(ci[0, 1] - mean[0])))
-            tick()
-    plot_learning_curve(curve, out_dir / "finetune_s2.png", test)
-    return curve
+    for (iteration, _), r in zip(points, recon, strict=True):
+        mean, ci = mean_ci95(r.mean(axis=1, keepdims=True))
+        curve.append((iteration, float(mean[0]), float(ci[0, 1] - mean[0])))
+    committed = json.loads(COMMITTED_CURVE.read_text())
+    plot_learning_curve(curve, committed, out_dir / "finetune_s2.png", test)
+    return {"curve": curve, "gain": paired_comparison(recon[-1], recon[0]),
+            "committed": committed}
 
 
-def plot_learning_curve(curve: list[tuple[int, float, float]], path: Path,
+def plot_learning_curve(curve: list[tuple[int, float, float]], committed: dict, path: Path,
                         test: tuple[str, ...]) -> Path:
-    """Test-plant AUC (95 % CI bars) against fine-tuning iterations."""
+    """Test-plant AUC (95 % CI bars) against fine-tuning iterations: the live run and,
+    beside it, the committed long run on the same test plant."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -118,10 +128,16 @@ def plot_learning_curve(curve: list[tuple[int, float, float]], path: Path,
 
     fig, ax = plt.subplots(figsize=(6.0, 3.6), dpi=120)
     its, auc, half = zip(*curve, strict=True)
-    ax.errorbar(its, auc, yerr=half, marker="o", capsize=3)
+    ax.errorbar(its, auc, yerr=half, marker="o", capsize=3,
+                label=f"this demo, live ({len(curve) and curve[-1][0]} motions)")
+    pts = committed["points"]
+    ax.errorbar([p["iteration"] for p in pts], [p["auc"] for p in pts],
+                yerr=[p["auc_ci95"] for p in pts], marker="s", ls="--", capsize=3, alpha=0.7,
+                label=f"committed run ({committed['cycles']} cycles a point)")
     ax.set_xlabel("online iterations on S2 (robot motions)")
-    ax.set_ylabel(f"AUC on test pepper {', '.join(test)} (mean R over views)")
+    ax.set_ylabel(f"AUC on test pepper {', '.join(test)}")
     ax.set_title("Fine-tuning the S1 network on peppers (S2), self-supervised")
+    ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
@@ -139,8 +155,38 @@ def scan_pictures(cfg: DemoConfig, out_dir: Path, seed: int) -> list[str]:
     return [f"scan/{name}" for name in shown["pictures"].values()]
 
 
-def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
-                      curve: list[tuple[int, float, float]], pictures: list[str]) -> Path:
+def _verdict(gain: dict) -> str:
+    """A paired AUC difference in words: p < 0.05 counts as ahead or behind."""
+    if gain["p_auc"] >= 0.05:
+        return "level with"
+    return "ahead of" if gain["d_auc"] > 0 else "behind"
+
+
+def _adaptation_lines(cfg: DemoConfig, adaptation: dict) -> list[str]:
+    """The second act in words: the live run's gain, then the committed run beside it."""
+    curve, gain, committed = adaptation["curve"], adaptation["gain"], adaptation["committed"]
+    (_, start, _), (last, end, _) = curve[0], curve[-1]
+    pts = committed["points"]
+    best = max(pts[1:], key=lambda p: p["d_auc"])
+    return [
+        f"**Live, in this demo.** The same network keeps learning on peppers (scenario S2) "
+        f"from its own captures: {last} robot motions, each labelled by what it added to "
+        f"the cloud (the `{checkpoint_label(cfg.network)}` IG label), no human label. On "
+        f"the same {cfg.finetune_eval_cycles} scans of the test pepper, never trained on, "
+        f"its AUC goes from {start:.3f} to {end:.3f}: {gain['d_auc']:+.3f} ± "
+        f"{gain['d_auc_ci95']:.3f} (95 % CI, paired), p = {gain['p_auc']:.2g}, so it is "
+        f"{_verdict(gain)} the network it started from.", "",
+        f"**Committed, the long run** (dashed; {committed['cycles']} scans a point, the "
+        f"same settings and test pepper; {committed['made_by']}): "
+        + ", ".join(f"{p['auc']:.3f} after {p['iteration']}" for p in pts)
+        + f" motions; the largest gain over the start network {best['d_auc']:+.3f} "
+        f"(p = {best['p_auc']:.2g}) after {best['iteration']}. The live run is the first "
+        f"{last} motions of it, scored on fewer scans; docs/results/adaptation.md has all "
+        "three folds and the commands.", ""]
+
+
+def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict, adaptation: dict,
+                      pictures: list[str]) -> Path:
     """``report.md`` in plain words, with the figures and the paired table."""
     s = {x["planner"]: x for x in comparison["summaries"]}
     ours = s["sslnbv"]
@@ -164,8 +210,7 @@ def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
         lines.append(f"| {summ['label']} | {r[1]:.3f} / {r[3]:.3f} / {r[5]:.3f} / "
                      f"{r[-1]:.3f} | {views_to_text(summ, 0.8)} / {views_to_text(summ, 0.9)}"
                      f" | {summ['auc']:.3f} | {cells[0]} | {cells[1]} |")
-    verdict = {b: "ahead of" if g["p_auc"] < 0.05 and g["d_auc"] > 0 else "behind" if
-               g["p_auc"] < 0.05 else "level with" for b, g in comparison["paired"].items()}
+    verdict = {b: _verdict(g) for b, g in comparison["paired"].items()}
     said = "; ".join(f"{v} {', '.join(b for b in verdict if verdict[b] == v)}"
                      for v in ("ahead of", "level with", "behind") if v in verdict.values())
     lines += ["", f"**What it shows.** The learned planner reaches "
@@ -173,21 +218,9 @@ def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
               f"On these scans it is {said} (p < 0.05 counts as ahead or behind). AUC is the "
               "mean R over the views of a scan (higher: faster reconstruction).", "",
               "## Learning on a new crop, online", "",
-              "![fine-tuning learning curve](finetune_s2.png)", "",
-              f"The same network then keeps learning on peppers (scenario S2) from its own "
-              f"captures: {cfg.finetune_iterations} robot motions, each labelled by what it "
-              f"added to the cloud (the `{checkpoint_label(cfg.network)}` IG label). Its AUC "
-              f"on the same {cfg.finetune_eval_cycles} scans of the test pepper, never "
-              f"trained on: " + ", ".join(f"{r:.3f} ± {h:.3f} after {i}" for i, r, h in curve)
-              + " iterations (95 % CI).", "",
-              f"**Which is which.** This is a live run of {cfg.finetune_iterations} motions, "
-              f"scored on {cfg.finetune_eval_cycles} scans, so that it fits in the demo: "
-              "differences inside the bars are noise. The measured learning curve of the "
-              "longer runs (1,000-5,000 motions, 50 paired scans per point, with the "
-              "command that made it) is in the project's S2 report, docs/results/s2.md, "
-              "section \"Beyond the paper: the `log_count` network on S2\"; the paper "
-              "fine-tunes for 12,400 motions.", "",
-              "## One scan, step by step", ""]
+              "![fine-tuning learning curve](finetune_s2.png)", ""]
+    lines += _adaptation_lines(cfg, adaptation)
+    lines += ["## One scan, step by step", ""]
     lines += [f"![{Path(p).stem}]({p})" for p in pictures]
     lines += ["", "## Going further", "",
               "- the paper's experiments: `sslnbv experiment s1 --budget fast --out runs/s1`",
@@ -200,5 +233,6 @@ def write_demo_report(out_dir: Path, cfg: DemoConfig, comparison: dict,
     path = out_dir / "report.md"
     path.write_text("\n".join(lines))
     (out_dir / "demo.json").write_text(json.dumps(
-        {"comparison": comparison, "finetune_curve": curve, "pictures": pictures}, indent=1))
+        {"comparison": comparison, "finetune_curve": adaptation["curve"],
+         "finetune_gain": adaptation["gain"], "pictures": pictures}, indent=1))
     return path
