@@ -43,6 +43,7 @@ evaluate() {  # K ...
   score sslnbv@s1-fold1 s2 "$fold" "$o/start"
   score predefined s2 "$fold" "$o/predefined"
   score random s2 "$fold" "$o/random"
+  score pcnbv@s1-fold1-pcnbv s2 "$fold" "$o/pcnbv"  # S1's PC-NBV: dense labels, no S2 ones
   for k in "$@"; do score "sslnbv@$run/checkpoint-$k.pt" s2 "$fold" "$o/ft-$k"; done
 }
 
