@@ -29,7 +29,8 @@ train() {  # T
   [ -f "$run/checkpoint-$T.pt" ] && return
   [ -f "$run/checkpoint.pt" ] && resume=(--resume)
   $SSLNBV train --method sslnbv --scenario s2 --fold "$fold" --preset fast --iterations "$T" \
-    --init s1-fold1 --label log_count --seed 0 --set "snapshot_at=$(seq -s, 1000 1000 "$T")" \
+    --init s1-fold1 --label log_count --seed 0 \
+    --set "snapshot_at=$( (seq 1000 1000 "$T"; echo "$T") | sort -nu | paste -sd,)" \
     "${resume[@]}" --out "$run"
 }
 
