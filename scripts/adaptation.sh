@@ -16,6 +16,8 @@
 #   scripts/adaptation.sh rw FOLD T             RW: the shipped network fine-tuned on the
 #       fold's two training plants of a collected RW dataset (snapshots every 500), then
 #       it, its start and the baselines scored on 50 cycles of the fold's test plant
+#   scripts/adaptation.sh variants FOLD         no more motions: SWA of the fold's snapshots
+#       1,000-3,000, and 11 votes (with the start network's 11 votes beside them)
 #   scripts/adaptation.sh all FOLD [T]          train, eval and forget, in order
 # OUT (default runs/adapt) holds the runs, SSLNBV is the command (default .venv/bin/sslnbv),
 # WORKERS the evaluation processes (default 0: all cores).
@@ -34,9 +36,9 @@ train() {  # T
     "${resume[@]}" --out "$run"
 }
 
-score() {  # planner name, on scenario $2, fold $3
+score() {  # planner name, on scenario $2, fold $3, into $4, options
   $SSLNBV evaluate --scenario "$2" --folds "$3" --reps 50 --seed 0 --planner "$1" \
-    --workers "${WORKERS:-0}" --out "$4"
+    --workers "${WORKERS:-0}" --out "$4" "${@:5}"
 }
 
 evaluate() {  # K ...
@@ -76,6 +78,15 @@ early() {
   done
 }
 
+variants() {  # what costs no more motions: SWA of the snapshots, and 11 votes
+  local o=$OUT/eval/s2-fold$fold ks=()
+  for k in 1000 2000 3000; do [ -f "$run/checkpoint-$k.pt" ] && ks+=("$run/checkpoint-$k.pt"); done
+  [ -f "$run/checkpoint-swa.pt" ] || $SSLNBV average "${ks[@]}" --out "$run/checkpoint-swa.pt"
+  score "sslnbv@$run/checkpoint-swa.pt" s2 "$fold" "$o/ft-swa"
+  score "sslnbv@$run/checkpoint-1000.pt" s2 "$fold" "$o/ft-1000-v11" --votes 11
+  score sslnbv@s1-fold1 s2 "$fold" "$o/start-v11" --votes 11
+}
+
 rw() {  # T
   local T=$1 data=$OUT/rw-dataset d=$OUT/train/rw-fold$fold-log_count o=$OUT/eval/rw-fold$fold
   local resume=() k
@@ -104,6 +115,7 @@ case $stage in
   mix) mix "$1" ;;
   early) early ;;
   rw) rw "$1" ;;
+  variants) variants ;;
   all) T=${1:-3000}; train "$T"; evaluate $(seq 1000 1000 "$T"); forget "$T" ;;
-  *) echo "usage: $0 train|eval|forget|mix|early|rw|all FOLD ..." >&2; exit 2 ;;
+  *) echo "usage: $0 train|eval|forget|mix|early|rw|variants|all FOLD ..." >&2; exit 2 ;;
 esac
