@@ -55,27 +55,18 @@ forget() {  # K: S1 fold 1's test tomatoes (T3, T8), never seen by the start net
   score "sslnbv@$run/checkpoint-$1.pt" s1 1 "$OUT/eval/s1-fold1/ft-s2-fold$fold-$1"
 }
 
-mix() {  # T
-  local T=$1 d=$OUT/train/s2-fold$fold-log_count-mix peppers resume=()
+mix() {  # T [TOMATOES]: T1,T6 by default (half the cycles); more, a larger old-crop share
+  local T=$1 tomatoes=${2:-T1,T6} d peppers resume=() tag=""
+  [ "$tomatoes" = T1,T6 ] || tag=-${tomatoes//,/}
+  d=$OUT/train/s2-fold$fold-log_count-mix$tag
   peppers=$(printf 'P%s,' 1 2 3 | sed "s/P$fold,//; s/,$//")
   if [ ! -f "$d/checkpoint-$T.pt" ]; then
     [ -f "$d/checkpoint.pt" ] && resume=(--resume)
-    $SSLNBV train --method sslnbv --scenario s2 --plants "$peppers,T1,T6" --preset fast \
+    $SSLNBV train --method sslnbv --scenario s2 --plants "$peppers,$tomatoes" --preset fast \
       --iterations "$T" --init s1-fold1 --label log_count --seed 0 "${resume[@]}" --out "$d"
   fi
-  score "sslnbv@$d/checkpoint.pt" s2 "$fold" "$OUT/eval/s2-fold$fold/mix-$T"
-  score "sslnbv@$d/checkpoint.pt" s1 1 "$OUT/eval/s1-fold1/mix-s2-fold$fold-$T"
-}
-
-early() {
-  local d=$OUT/train/s2-fold$fold-log_count-early k
-  if [ ! -f "$d/checkpoint-500.pt" ]; then
-    $SSLNBV train --method sslnbv --scenario s2 --fold "$fold" --preset fast --iterations 500 \
-      --init s1-fold1 --label log_count --seed 0 --set snapshot_at=250,500 --out "$d"
-  fi
-  for k in 250 500; do
-    score "sslnbv@$d/checkpoint-$k.pt" s2 "$fold" "$OUT/eval/s2-fold$fold/ft-$k"
-  done
+  score "sslnbv@$d/checkpoint.pt" s2 "$fold" "$OUT/eval/s2-fold$fold/mix$tag-$T"
+  score "sslnbv@$d/checkpoint.pt" s1 1 "$OUT/eval/s1-fold1/mix$tag-s2-fold$fold-$T"
 }
 
 variants() {  # what costs no more motions: SWA of the snapshots, and 11 votes
@@ -112,7 +103,7 @@ case $stage in
   train) train "${1:-3000}" ;;
   eval) evaluate "$@" ;;
   forget) forget "$1" ;;
-  mix) mix "$1" ;;
+  mix) mix "$@" ;;
   early) early ;;
   rw) rw "$1" ;;
   variants) variants ;;
