@@ -10,12 +10,17 @@
 #   scripts/semantic.sh baselines FOLD PLANT            the references, on PLANT
 # OUT (default runs/fruit) holds the runs, SSLNBV is the command (default .venv/bin/sslnbv),
 # WORKERS the evaluation processes (default 0: all cores), LABEL the label (default roi;
-# roi_scaled: the same ranking on log_count's scale).
+# roi_scaled: the same ranking on log_count's scale), CHANNELS the organs whose segmenter
+# labels the network reads beside x, y, z (default none: PC-NBV's input; fruit: one 0/1
+# channel a point, the shipped xyz network widened with zero weights; names end -chfruit).
 set -euo pipefail
 OUT=${OUT:-runs/fruit}; SSLNBV=${SSLNBV:-.venv/bin/sslnbv}
 stage=$1; fold=$2; shift 2
-LABEL=${LABEL:-roi}
-run() { echo "$OUT/train/s1-fold$fold-$LABEL-noise$1"; }
+LABEL=${LABEL:-roi}; CHANNELS=${CHANNELS:-}
+channels=()
+if [ -n "$CHANNELS" ]; then channels=(--input-organs "$CHANNELS"); fi
+name() { echo "$LABEL-noise$1${CHANNELS:+-ch${CHANNELS//,/-}}"; }  # NOISE
+run() { echo "$OUT/train/s1-fold$fold-$(name "$1")"; }
 
 train() {  # NOISE T
   local d resume=() T=${2:-5000}
@@ -23,7 +28,7 @@ train() {  # NOISE T
   [ -f "$d/checkpoint-$T.pt" ] && return
   [ -f "$d/checkpoint.pt" ] && resume=(--resume)
   $SSLNBV train --scenario s1 --fold "$fold" --preset fast --init "s1-fold$fold" --label "$LABEL" \
-    --target fruit --label-noise "$1" --iterations "$T" --seed 0 \
+    --target fruit --label-noise "$1" "${channels[@]}" --iterations "$T" --seed 0 \
     --set "snapshot_at=500,1000,1500,2000,$(seq -s, 3000 1000 "$T")" "${resume[@]}" --out "$d"
 }
 
@@ -37,7 +42,7 @@ case $stage in
   train) train "$@" ;;
   eval) plant=$1 noise=$2; shift 2
         for k in "$@"; do
-          score "$plant" "$LABEL-noise$noise-$k" --planner "sslnbv@$(run "$noise")/checkpoint-$k.pt"
+          score "$plant" "$(name "$noise")-$k" --planner "sslnbv@$(run "$noise")/checkpoint-$k.pt"
         done ;;
   baselines) plant=$1
         score "$plant" plant-trained --planner "sslnbv@s1-fold$fold"

@@ -85,6 +85,9 @@ class CycleState:
         for the start view.
     organ_recon_ratio : dict of str to list of float
         R of each organ the ground truth holds (its points only), after each view.
+    fused : list of (k,) int
+        For each observation, which of its points were fused into P^a (its P^n): P^a is
+        their concatenation in order (:meth:`accumulated_organs`).
     """
 
     accumulated: np.ndarray
@@ -96,11 +99,22 @@ class CycleState:
     observations: list[Observation] = field(default_factory=list)
     distance_m: list[float] = field(default_factory=list)
     organ_recon_ratio: dict[str, list[float]] = field(default_factory=dict)
+    fused: list[np.ndarray] = field(default_factory=list)
 
     @property
     def step(self) -> int:
         """Views taken so far."""
         return len(self.history)
+
+    def accumulated_organs(self) -> np.ndarray:
+        """(len(accumulated),) organ of each point of P^a as the cycle's segmenter labelled
+        it in the capture the point was fused from (an index into ORGANS, or UNKNOWN;
+        UNKNOWN throughout a capture the segmenter could not label). The segmenter's
+        output only, never the ground truth; a capture is segmented once, on first use."""
+        parts = [np.full(len(idx), UNKNOWN, dtype=np.intp) if (organ := obs.organ) is None
+                 else organ[idx] for obs, idx in zip(self.observations, self.fused,
+                                                     strict=True)]
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
 
     @property
     def view_state(self) -> np.ndarray:
@@ -221,8 +235,9 @@ class ReconstructionCycle:
         self._fresh.append(fresh)
         s.visited[view] = True
         s.history.append(view)
+        s.fused.append(np.flatnonzero(novelty.new))
         s.observations.append(Observation(view, self.candidates[view], novelty.cloud,
-                                          cache(partial(self._segment, view, novelty.cloud))))
+                                          self._segment_later(view, novelty.cloud)))
         self._acc_tree = None  # P^a changed: rebuild lazily
         del self._novel[view]
         if len(fresh):
@@ -254,6 +269,16 @@ class ReconstructionCycle:
         if view not in self._segments:
             self._segments[view] = self._segment(view, self.capture(view))
         return self._segments[view]
+
+    def _segment_later(self, view: int, cloud: np.ndarray
+                       ) -> Callable[[], np.ndarray | None]:
+        """The segmentation of ``cloud`` captured at ``view``, computed on first call: the
+        one already made for the view's label where there is one (the same labels: a
+        view's segmenter draws are fixed by the cycle and the view)."""
+        if view in self._segments:
+            labels = self._segments[view]
+            return lambda: labels
+        return cache(partial(self._segment, view, cloud))
 
     def _segment(self, view: int, cloud: np.ndarray) -> np.ndarray | None:
         """The segmenter's organ of each point of ``cloud``, captured at ``view``. Fixed

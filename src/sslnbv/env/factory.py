@@ -146,12 +146,20 @@ class CycleFactory:
                          "is in millimetres, load it with units='mm'; else scale the model "
                          "to the plant's size")
 
-    def check_plants(self, placement: Placement | None = None) -> None:
+    def check_plants(self, placement: Placement | None = None,
+                     reads_organs: tuple[str, ...] = ()) -> None:
         """Fail before a run when a plant yields no points in any view: wrong units, a
         plant outside the workspace, a camera that sees nothing. Simulated at
         ``placement`` (default: the nominal one), or the first pose of the dataset; the
-        views are captured until one sees points."""
+        views are captured until one sees points. With a target, or ``reads_organs`` (a
+        network's organ channels), also where the segmenter cannot label a capture."""
         carried: dict[str, set[str]] = {}
+        for plant in self.plants if reads_organs and self.target is None else ():
+            source = self._probe(plant, placement)
+            seen = next((v for v in range(len(source.candidates)) if len(source.capture(v))),
+                        0)
+            self._check_segmentable(plant, source, seen, "the network's input_organs "
+                                    + ",".join(reads_organs))
         for plant in self.plants:
             source = self._probe(plant, placement)
             seen = next((v for v in range(len(source.candidates)) if len(source.capture(v))),
@@ -169,12 +177,14 @@ class CycleFactory:
                              f"{', '.join(have)}): target one of those, or choose plants "
                              f"with {self.target}")
 
-    def _check_segmentable(self, plant: str, source: ViewSource, view: int) -> set[str]:
+    def _check_segmentable(self, plant: str, source: ViewSource, view: int,
+                           why: str | None = None) -> set[str]:
         """The organs ``plant``'s ground truth carries (every organ where it is unknown),
-        after checking that the segmenter labels a capture of ``source`` at ``view``."""
+        after checking that the segmenter labels a capture of ``source`` at ``view``
+        (needed for ``why``: default the target)."""
         cycle = self._cycle(source)
         if cycle.segmentation(view) is None:
-            raise ValueError(f"target {self.target}: segmenter "
+            raise ValueError(f"{why or f'target {self.target}'}: segmenter "
                              f"{self.segmentation.segmenter} cannot label the captures of "
                              f"{plant} (the simulated one knows the organs of simulated "
                              f"plants only, not of a dataset's or a sensor's): plug in a "

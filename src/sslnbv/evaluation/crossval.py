@@ -21,12 +21,13 @@ from sslnbv.evaluation.harness import (
 from sslnbv.evaluation.journal import JOURNAL_NAME, Journal
 from sslnbv.evaluation.protocol import EvalConfig
 from sslnbv.files import RunDirectory
-from sslnbv.learning.checkpoint import checkpoint_meta
+from sslnbv.learning.checkpoint import CheckpointMeta, checkpoint_meta
 from sslnbv.planners.base import PlannerSpec, check_planner
 from sslnbv.spec import build_specs, recorded
 from sslnbv.world.dataset import read_dataset_meta
 from sslnbv.world.plants import plant_label
 from sslnbv.world.scenarios import Scenario
+from sslnbv.world.semantics import Segmentation
 
 
 def fold_sets(scenario: Scenario, folds: Sequence[int] | None,
@@ -94,6 +95,8 @@ class EvalJob:
     target: str | None = None
     """The organ whose R is reported beside the whole plant's (the config's or the
     checkpoint's)."""
+    segmentation: Segmentation | None = None
+    """The segmenter the cycles ran (:func:`segmentation_of`), recorded in the summary."""
 
     def release(self, failed: bool = False) -> None:
         """Let go of ``out_dir``: the job finished (a run it replaced is removed) or
@@ -123,8 +126,8 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
     stop = config.stop  # bad values fail here, before any work
     factory = CycleFactory(scenario, all_plants, dataset=config.dataset, units=config.units,
                            label=label, sensor=config.sensor, organ_weights=weights,
-                           target=target, segmentation=config.segmentation)
-    factory.check_plants()
+                           target=target, segmentation=segmentation_of(config, trained))
+    factory.check_plants(reads_organs=trained.input_organs if trained else ())
     episodes = plan_episodes(scenario, sets, config.reps, config.seed, config.dataset)
     key = {**_job_key(scenario, planner, config, label), **_semantic_key(factory)}
     run_dir = hold_results(Path(out_dir), key, config.overwrite)
@@ -143,7 +146,7 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
             batches.append(EpisodeBatch(factory, planner.name, todo, planner.kwargs(fold),
                                         stop))
     return EvalJob(scenario, planner, Path(out_dir), config, sets, label, episodes, batches,
-                   journal, run_dir=run_dir, target=target)
+                   journal, run_dir=run_dir, target=target, segmentation=factory.segmentation)
 
 
 RESULT_FILES = (JOURNAL_NAME, "summary.json", "runs.csv", "recon_ratio.png",
@@ -181,6 +184,17 @@ def _job_key(scenario: Scenario, planner: PlannerSpec, config: EvalConfig,
     return {"scenario": world, "code": git_commit(), "planner": planner.name,
             **recorded(planner, "key"),
             **recorded(config, "key"), "label": label}
+
+
+def segmentation_of(config: EvalConfig, trained: CheckpointMeta | None) -> Segmentation:
+    """The segmenter an evaluation's cycles run: the config's where it names one (a
+    robustness check of a network against another segmenter), else, for a network that
+    reads organ channels (``NetworkConfig.input_organs``), the one it was trained with,
+    its errors included, as recorded in its checkpoint, so that the planner sees the
+    labels it learnt from; else the default (perfect) one."""
+    if config.segmentation.changed() or trained is None or not trained.input_organs:
+        return config.segmentation
+    return Segmentation(**(trained.segmentation or {}))
 
 
 def _semantic_key(factory: CycleFactory) -> dict[str, Any]:
@@ -228,7 +242,8 @@ def finish_evaluation(job: EvalJob) -> dict:
     records = [job.journal.done[e] for e in job.episodes]
     extra = {"folds": list(job.sets), "test_plants": [list(s) for s in job.sets.values()],
              "wall_time_s": round(job.wall_time_s, 2), "ig_label": job.label,
-             **recorded(job.planner, "summary"), **recorded(job.config, "summary")}
+             **recorded(job.planner, "summary"), **recorded(job.config, "summary"),
+             **({} if job.segmentation is None else recorded(job.segmentation, "summary"))}
     summary = write_results(job.out_dir, records, job.scenario.name, job.planner.name, extra,
                             job.target)
     job.release()

@@ -29,23 +29,26 @@ def sample_points(cloud: np.ndarray, n_points: int, rng: np.random.Generator) ->
 
     Parameters
     ----------
-    cloud : (n, 3) float
-        Accumulated point cloud P^a_t.
+    cloud : (n, 3) or (n, 3 + c) float
+        Accumulated point cloud P^a_t, optionally with c per-point channels beside each
+        point's coordinates (a network's organ channels): a row is drawn whole, so a
+        channel stays with its point.
     n_points : int
         Points to return.
     rng : numpy Generator
-        Source of the random choice.
+        Source of the random choice; the same draws whatever the width of a row.
 
     Returns
     -------
-    (n_points, 3) float32
+    (n_points, 3) or (n_points, 3 + c) float32
         Points drawn without replacement when n >= n_points, with replacement otherwise.
         An empty cloud (P^a = {} at the start of learning, section 2.1.1) gives zeros.
     """
-    cloud = np.asarray(cloud).reshape(-1, 3)
+    cloud = np.asarray(cloud)
+    cloud = cloud if cloud.ndim == 2 and cloud.shape[1] >= 3 else cloud.reshape(-1, 3)
     n = len(cloud)
     if n == 0:
-        return np.zeros((n_points, 3), dtype=np.float32)
+        return np.zeros((n_points, cloud.shape[1]), dtype=np.float32)
     idx = rng.choice(n, size=n_points, replace=n < n_points)
     return cloud[idx].astype(np.float32)
 

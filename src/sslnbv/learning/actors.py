@@ -31,7 +31,7 @@ from sslnbv.learning.checkpoint import CHECKPOINT_NAME
 from sslnbv.learning.config import ActorConfig, NetworkConfig, SSLConfig
 from sslnbv.learning.exploration import epsilon_greedy, epsilon_schedule
 from sslnbv.learning.losses import weak_target
-from sslnbv.learning.network import PCNBVNet, pick_device, predict_ig, sample_points
+from sslnbv.learning.network import PCNBVNet, network_points, pick_device, predict_ig
 from sslnbv.learning.online import (
     METRIC_COLUMNS,
     OnlineRun,
@@ -134,7 +134,7 @@ class ExperienceActor:
         cfg, state = self.cfg, self.state
         t = iteration if cfg.epsilon_decay_unit == "iteration" else self.n_cycles
         epsilon = epsilon_schedule(t, cfg.eps_ini, cfg.eps_min, cfg.rho)
-        points = sample_points(state.accumulated, self.net.cfg.n_points, self.rngs["act"])
+        points = network_points(state, self.net.cfg, self.rngs["act"])
         view_state = state.view_state
         predicted = predict_ig(self.net, points, view_state, torch.device("cpu"))
         view = epsilon_greedy(predicted, state.visited, epsilon, self.rngs["act"])

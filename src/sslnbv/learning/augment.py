@@ -130,20 +130,24 @@ def _source(pos: np.ndarray, rot: np.ndarray, axis: np.ndarray, linear: np.ndarr
 def turn_points(points: np.ndarray, sym: CandidateSymmetry, k: int,
                 mirrored: bool = False) -> np.ndarray:
     """(N, 3) points of the world mirrored (if ``mirrored``), then turned by rotation
-    ``k`` of ``sym``: the cloud of :meth:`CandidateSymmetry.transform_source`'s world."""
+    ``k`` of ``sym``: the cloud of :meth:`CandidateSymmetry.transform_source`'s world.
+    (N, 3 + c): the organ channels after x, y, z go with their points unchanged."""
     axis = np.array([*sym.axis_xy_m, 0.0])
-    return (points - axis) @ sym.transform_linear(k, mirrored).T + axis
+    turned = (points[:, :3] - axis) @ sym.transform_linear(k, mirrored).T + axis
+    return np.concatenate([turned, points[:, 3:]], axis=1)
 
 
 def rotate_batch(batch: ReplayBatch, sym: CandidateSymmetry,
                  rng: np.random.Generator) -> ReplayBatch:
-    """Each sample of ``batch`` turned by a random rotation of ``sym`` (k = 0 included)."""
+    """Each sample of ``batch`` turned by a random rotation of ``sym`` (k = 0 included);
+    organ channels after x, y, z unchanged."""
     k = rng.integers(len(sym.angles_rad), size=len(batch.points))
     dev, dtype = batch.points.device, batch.points.dtype
     r = torch.as_tensor(np.stack([_rotation_z(a) for a in sym.angles_rad[k]]), dtype=dtype,
                         device=dev)
     axis = torch.as_tensor([*sym.axis_xy_m, 0.0], dtype=dtype, device=dev)
-    points = (batch.points - axis) @ r.transpose(1, 2) + axis
+    xyz = (batch.points[..., :3] - axis) @ r.transpose(1, 2) + axis
+    points = torch.cat([xyz, batch.points[..., 3:]], dim=-1)
     src = torch.as_tensor(sym.source[k], device=dev)
     view_state, target, mask = (torch.gather(x, 1, src)
                                 for x in (batch.view_state, batch.target, batch.mask))

@@ -127,7 +127,7 @@ def average_checkpoints(paths: list[str | Path], out: str | Path,
     net = network_from_checkpoint(last, device)
     net.load_state_dict(average_state([c["model"] for c in ckpts]))
     buffer = ReplayBuffer(last["buffer"]["capacity"], last["buffer"]["n_points"],
-                          last["buffer"]["n_candidates"])
+                          last["buffer"]["n_candidates"], net.cfg.in_channels)
     buffer.load_state_dict(last["buffer"])
     samples = recompute_batchnorm(net, buffer, int(last["train_config"]["batch_size"]))
     sources = [{"path": str(p), "iteration": int(c["iteration"])}

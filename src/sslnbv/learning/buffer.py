@@ -16,7 +16,8 @@ class ReplayBatch(NamedTuple):
     """A batch of training samples b_t = {P^a_t, V_t, G_t} with the Eq. 5 mask."""
 
     points: torch.Tensor
-    """(B, n_points, 3) float32: points sampled from P^a_t."""
+    """(B, n_points, 3 + c) float32: points sampled from P^a_t, with the network's c organ
+    channels (c = 0 for PC-NBV's xyz input)."""
     view_state: torch.Tensor
     """(B, M) float32: V_t, 1 for visited candidates."""
     target: torch.Tensor
@@ -36,15 +37,20 @@ class ReplayBuffer:
         Points per sample.
     n_candidates : int
         M.
+    point_dims : int
+        Channels of each stored point: 3 (x, y, z), plus the network's organ channels
+        (:attr:`~sslnbv.learning.config.NetworkConfig.in_channels`).
     """
 
     _FIELDS = ("points", "view_state", "target", "mask")
 
-    def __init__(self, capacity: int, n_points: int, n_candidates: int) -> None:
+    def __init__(self, capacity: int, n_points: int, n_candidates: int,
+                 point_dims: int = 3) -> None:
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         self.capacity, self.n_points, self.n_candidates = capacity, n_points, n_candidates
-        self.points = np.zeros((capacity, n_points, 3), dtype=np.float32)
+        self.point_dims = point_dims
+        self.points = np.zeros((capacity, n_points, point_dims), dtype=np.float32)
         self.view_state = np.zeros((capacity, n_candidates), dtype=np.float32)
         self.target = np.zeros((capacity, n_candidates), dtype=np.float32)
         self.mask = np.zeros((capacity, n_candidates), dtype=np.float32)
@@ -59,7 +65,7 @@ class ReplayBuffer:
             mask: np.ndarray) -> None:
         """Store one sample, overwriting the oldest when full.
 
-        points : (n_points, 3), view_state, target, mask : (M,).
+        points : (n_points, point_dims), view_state, target, mask : (M,).
         """
         i = self.pos
         self.points[i] = points
@@ -96,16 +102,19 @@ class ReplayBuffer:
         state: dict[str, Any] = {f: torch.from_numpy(getattr(self, f)[:n].copy())
                                  for f in self._FIELDS}
         state.update(capacity=self.capacity, pos=self.pos, full=self.full,
-                     n_points=self.n_points, n_candidates=self.n_candidates)
+                     n_points=self.n_points, n_candidates=self.n_candidates,
+                     point_dims=self.point_dims)
         return state
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore from :meth:`state_dict`; shapes must match this buffer."""
-        shape = (state["capacity"], state["n_points"], state["n_candidates"])
-        if shape != (self.capacity, self.n_points, self.n_candidates):
-            raise ValueError(f"buffer shape (capacity, n_points, M) = {shape} in the "
-                             f"checkpoint, expected "
-                             f"{(self.capacity, self.n_points, self.n_candidates)}")
+        """Restore from :meth:`state_dict`; shapes must match this buffer (a state
+        written before organ channels holds 3 channels a point)."""
+        shape = (state["capacity"], state["n_points"], state["n_candidates"],
+                 int(state.get("point_dims", 3)))
+        mine = (self.capacity, self.n_points, self.n_candidates, self.point_dims)
+        if shape != mine:
+            raise ValueError(f"buffer shape (capacity, n_points, M, point channels) = "
+                             f"{shape} in the checkpoint, expected {mine}")
         n = len(state["points"])
         for f in self._FIELDS:
             getattr(self, f)[:n] = state[f].numpy()

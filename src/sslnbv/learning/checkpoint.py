@@ -42,7 +42,7 @@ import torch
 
 from sslnbv.files import named_os_error
 from sslnbv.learning.config import NetworkConfig, config_from_dict
-from sslnbv.learning.network import PCNBVNet, bf16_is_fast
+from sslnbv.learning.network import PCNBVNet, bf16_is_fast, with_input_organs
 
 FORMAT_VERSION = 2
 MAGIC = b"SSLNBV-CHECKPOINT"
@@ -181,6 +181,21 @@ def network_from_checkpoint(ckpt: dict, device: torch.device) -> PCNBVNet:
     return net.to(device)
 
 
+def init_network(path: str | Path, network: NetworkConfig, device: torch.device
+                 ) -> PCNBVNet:
+    """The network of the checkpoint at ``path`` to fine-tune from, on ``device``, taking
+    the organ channels ``network.input_organs`` asks for: an xyz-only network is widened
+    (:func:`~sslnbv.learning.network.with_input_organs`, zero weights for the new channels),
+    one with channels keeps its own where ``network`` asks for none."""
+    net = network_from_checkpoint(load_checkpoint(path), device)
+    if not network.input_organs:
+        return net
+    try:
+        return with_input_organs(net, network.input_organs)
+    except ValueError as err:
+        raise ValueError(f"fine-tuning {path}: {err}") from None
+
+
 def rng_states(rngs: dict[str, np.random.Generator], torch_gen: torch.Generator) -> dict:
     """Snapshot of numpy generators (by name) and a torch generator."""
     return {"numpy": {name: rng.bit_generator.state for name, rng in rngs.items()},
@@ -222,6 +237,7 @@ class CheckpointMeta:
     provenance: dict[str, Any]
     """Scenario, fold, plants, plants_seen, commit (empty where it predates provenance)."""
     train_config: dict[str, Any]
+    network_config: dict[str, Any]
 
     @property
     def plants_seen(self) -> frozenset[str]:
@@ -237,6 +253,18 @@ class CheckpointMeta:
     def organ_weights(self) -> dict[str, float] | None:
         """The organ weights of its label (None where every point counted 1)."""
         return self.train_config.get("organ_weights")
+
+    @property
+    def input_organs(self) -> tuple[str, ...]:
+        """The organs whose segmenter labels its network reads beside x, y, z (() for
+        PC-NBV's xyz input, and for every checkpoint written before organ channels)."""
+        return tuple(self.network_config.get("input_organs") or ())
+
+    @property
+    def segmentation(self) -> dict[str, Any] | None:
+        """The segmenter its training cycles ran (``Segmentation`` fields), where it
+        recorded one (a run with a target, organ weights or organ channels)."""
+        return self.provenance.get("segmentation")
 
     @property
     def cycle_label(self) -> str:
@@ -255,7 +283,7 @@ def checkpoint_meta(ckpt: str | Path | dict[str, Any]) -> CheckpointMeta:
     return CheckpointMeta(str(data["method"]), str(config.get("label") or "share"),
                           config.get("label"), int(data.get("iteration", 0)),
                           int(data.get("annotations", 0)), dict(data.get("provenance") or {}),
-                          config)
+                          config, dict(data.get("network_config") or {}))
 
 
 def checkpoint_label(path: str | Path) -> str:

@@ -59,15 +59,30 @@ class NetworkConfig(Spec):
     fp32; on the CPU the dense EdgeConv blocks run in fp32 fused kernels, being
     memory-bound, :mod:`sslnbv.learning.edgeconv_kernels`) or ``auto`` (bf16 where the
     CPU has AMX or AVX512-BF16, or on a CUDA GPU with bf16 support; else fp32)."""
+    input_organs: tuple[str, ...] = ()
+    """Ours (issue #35): organs whose segmenter labels enter the network beside each
+    point's x, y, z, one channel each: 1 where the cycle's segmenter labelled the point
+    that organ, 0 for every other organ and for unknown points (e.g. ``("fruit",)``).
+    () is PC-NBV's input, the coordinates only. The first layer then takes 3 +
+    len(input_organs) channels (:mod:`sslnbv.learning.network`)."""
 
     def __post_init__(self) -> None:
         check_fields(self)
         if not self.mlp1:
             raise ValueError("NetworkConfig.mlp1 must hold at least one width, got ()")
+        unknown = [o for o in self.input_organs if o not in TARGETS]
+        if unknown or len(set(self.input_organs)) != len(self.input_organs):
+            raise ValueError(f"NetworkConfig.input_organs must name distinct organs of "
+                             f"{', '.join(TARGETS)}, got {self.input_organs!r}")
         if self.knn >= self.n_points:
             raise ValueError(f"NetworkConfig.knn must be less than n_points "
                              f"({self.n_points}): each point's neighbours exclude itself, "
                              f"got {self.knn}")
+
+    @property
+    def in_channels(self) -> int:
+        """Channels of each input point: x, y, z and one per :attr:`input_organs`."""
+        return 3 + len(self.input_organs)
 
 
 @dataclass(frozen=True)
@@ -274,6 +289,10 @@ class TrainSpec(Spec):
     fruit=5 (others 1). Default: init's."""
     segmentation: Segmentation = option(default_factory=Segmentation)
     """Which segmenter labels the captures' organs."""
+    input_organs: tuple[str, ...] | None = option(None, parse=items)
+    """Organs whose segmenter labels the network reads beside each point's x, y, z, one
+    0/1 channel each, e.g. fruit (docs: semantic.md); an xyz-only init is widened with
+    zero weights for them. Default: init's, else none (PC-NBV's xyz input)."""
     precision: str | None = option(None, choices=("fp32", "bf16", "auto"))
     """fp32, bf16 or auto (bf16 where the hardware has it). Default: the preset's."""
     sensor: str | None = None

@@ -2,7 +2,7 @@
 
 Layout (defaults of :class:`NetworkConfig`, M candidates)::
 
-    points (B, N, 3) --1x1 conv--> 24 --dense EdgeConv--> 84 --prep 24, dense--> 144
+    points (B, N, 3 + c) --1x1 conv--> 24 --dense EdgeConv--> 84 --prep 24, dense--> 144
         --> 204 --> 264 = F0          (each block: output = dense(prep(x)) ++ x)
     G0 = max_N F0 (264);  F1 = F0 ++ tile(G0) ++ tile(V)   (264 + 264 + M)
     F2 = SAGAN self-attention(F1), gamma initialised 0
@@ -16,6 +16,21 @@ is linear. All remaining hidden conv / linear layers get BatchNorm + ReLU (the p
 PyTorch port adds the BatchNorm); the attention convs have ReLU but no BatchNorm, and the
 last MLP1 layer and the output layer are linear, as in the original TensorFlow code.
 
+Organ channels (ours, issue #35; :attr:`NetworkConfig.input_organs`): PC-NBV reads the
+coordinates of the fused cloud only, so it cannot tell which of its points are fruit.
+SSL-Semantic-NBV, the authors' semantic follow-up, gives its network the segmentation as
+well; here each point may carry c extra input channels beside x, y, z, one per organ, 1
+where the segmenter labelled the point that organ and 0 otherwise (unknown points
+included): points (B, N, 3 + c). The channels enter the first 1x1 conv only, so they
+reach every feature; the neighbours of the first dense EdgeConv block are still found
+from the coordinates alone, in the space of the first conv's x, y, z columns (exactly the
+neighbours of an xyz-only network with the same weights), so a label changes what an
+edge carries (the labels of both ends, through [x_i, x_j - x_i]) but never which points
+are joined; the later blocks find neighbours in their input's feature space, as in
+PC-NBV, that feature space now holding the labels too. An xyz-only network widened with
+:func:`with_input_organs` gets zero weights for the new channels and predicts exactly
+what it did.
+
 Features are kept channels-last, ``(B, N, C)``, so every 1x1 conv is one ``nn.Linear``
 matmul over all points. Every product goes through ``F.linear`` with its bias, so under
 bf16 autocast (``NetworkConfig.precision``) activations stay bfloat16 from layer to layer
@@ -24,11 +39,12 @@ instead of being promoted back to fp32 by an fp32 bias.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import TypeVar, cast
+from typing import TYPE_CHECKING, TypeVar, cast
 
 import numba
 import numpy as np
@@ -39,6 +55,10 @@ from torch import nn
 from sslnbv.geometry.cloud import sample_points as sample_points  # the trainers' import
 from sslnbv.learning.config import NetworkConfig
 from sslnbv.learning.edgeconv_kernels import dense_edgeconv
+from sslnbv.world.mesh import ORGANS
+
+if TYPE_CHECKING:
+    from sslnbv.env.cycle import CycleState
 
 M = TypeVar("M", bound=nn.Module)
 
@@ -229,21 +249,25 @@ class DenseEdgeConv(nn.Module):
         )
         self.out_channels = c_in + layers * growth
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, knn_of: torch.Tensor | None = None) -> torch.Tensor:
         """x : (B, N, C) -> (B, N, C + layers * growth): :meth:`forward_fused` for fp32
-        parameters on the CPU (its kernels' only case), :meth:`forward_eager` elsewhere."""
+        parameters on the CPU (its kernels' only case), :meth:`forward_eager` elsewhere.
+
+        ``knn_of`` (B, N, C'): find the neighbours there instead of in ``x`` (the first
+        block of a network with organ channels: the coordinates' part of ``x``)."""
         weight = cast(_LinearBlock, self.convs[0]).linear.weight
         fused = x.device.type == "cpu" and weight.dtype == torch.float32
-        return self.forward_fused(x) if fused else self.forward_eager(x)
+        return self.forward_fused(x, knn_of) if fused else self.forward_eager(x, knn_of)
 
-    def forward_eager(self, x: torch.Tensor) -> torch.Tensor:
+    def forward_eager(self, x: torch.Tensor, knn_of: torch.Tensor | None = None
+                      ) -> torch.Tensor:
         """Same function as :meth:`forward_reference`, computed without materialising the
         (B, N, k, .) concatenations: a linear map of [x_i, x_j - x_i] is split into a
         per-point term and a gathered per-neighbour term, and the x_i columns of later
         layers are applied once per point and broadcast over the k neighbours.
         """
         c = self.c_in
-        idx = knn_indices(x, self.k)
+        idx = knn_indices(x if knn_of is None else knn_of, self.k)
         convs = cast(list[_LinearBlock], list(self.convs))
         w, b = convs[0].linear.weight, convs[0].linear.bias
         per_point = F.linear(x, w[:, :c] - w[:, c:], b)  # (B, N, g)
@@ -257,7 +281,8 @@ class DenseEdgeConv(nn.Module):
                                    + centre_term))
         return torch.cat([*(z.amax(dim=2) for z in zs), x], dim=-1)
 
-    def forward_fused(self, x: torch.Tensor) -> torch.Tensor:
+    def forward_fused(self, x: torch.Tensor, knn_of: torch.Tensor | None = None
+                      ) -> torch.Tensor:
         """Same function as :meth:`forward_eager` on the CPU, the edge work done by the
         fused kernels of :mod:`~sslnbv.learning.edgeconv_kernels` (forward and backward),
         the per-point terms of every layer by one matrix product here.
@@ -266,7 +291,7 @@ class DenseEdgeConv(nn.Module):
         there); the output has the dtype of ``x``, as the eager path's under autocast.
         """
         c, g = self.c_in, self.growth
-        idx = knn_indices(x, self.k)
+        idx = knn_indices(x if knn_of is None else knn_of, self.k)
         convs = cast(list[_LinearBlock], list(self.convs))
         w0 = convs[0].linear.weight
         with torch.autocast("cpu", enabled=False):
@@ -283,9 +308,11 @@ class DenseEdgeConv(nn.Module):
             maxes = dense_edgeconv(centre, idx, edge_w, bns, g)  # (B, L g, N)
         return torch.cat([maxes.transpose(1, 2).to(x.dtype), x], dim=-1)
 
-    def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
+    def forward_reference(self, x: torch.Tensor, knn_of: torch.Tensor | None = None
+                          ) -> torch.Tensor:
         """The literal PU-GAN computation on explicit edge features; for tests."""
-        neighbours = gather_neighbours(x, knn_indices(x, self.k))
+        neighbours = gather_neighbours(x, knn_indices(x if knn_of is None else knn_of,
+                                                      self.k))
         centre = x.unsqueeze(2).expand_as(neighbours)
         y = torch.cat([centre, neighbours - centre], dim=-1)  # edge features (B, N, k, 2C)
         y = torch.cat([self.convs[0](y), centre], dim=-1)
@@ -295,12 +322,14 @@ class DenseEdgeConv(nn.Module):
 
 
 class FeatureExtractor(nn.Module):
-    """Points (B, N, 3) -> per-point features F0 (B, N, out_channels)."""
+    """Points (B, N, 3 + c) -> per-point features F0 (B, N, out_channels); c organ
+    channels (:attr:`NetworkConfig.input_organs`, the module docstring)."""
 
     def __init__(self, cfg: NetworkConfig) -> None:
         super().__init__()
         bn, p = cfg.batchnorm, cfg.prep_channels
-        self.stem = nn.Linear(3, p)  # no activation (PU-GAN layer0); block 1's prep conv
+        # no activation (PU-GAN layer0); block 1's prep conv
+        self.stem = nn.Linear(cfg.in_channels, p)
         self.preps = nn.ModuleList()
         self.blocks = nn.ModuleList()
         channels = p
@@ -312,11 +341,27 @@ class FeatureExtractor(nn.Module):
         self.out_channels = channels
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
-        """points : (B, N, 3) -> F0 : (B, N, out_channels)."""
-        x = self.stem(points)
+        """points : (B, N, 3 + c) -> F0 : (B, N, out_channels)."""
+        x, knn_of = self.embed(points)
         for prep, block in zip(self.preps, self.blocks, strict=True):
-            x = torch.cat([block(prep(x)), x], dim=-1)
+            x = torch.cat([block(prep(x), knn_of), x], dim=-1)
+            knn_of = None  # later blocks: their input's feature space
         return x
+
+    def embed(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The first 1x1 conv of ``points`` and, with organ channels, the space the first
+        block finds neighbours in: the conv's x, y, z columns alone (bias included), the
+        first conv of the xyz-only network. None without channels (the conv itself)."""
+        n_in = self.stem.in_features
+        if points.shape[-1] != n_in:
+            raise ValueError(f"the network takes points of {n_in} channels (x, y, z"
+                             f"{' and its organ channels' if n_in > 3 else ''}), got "
+                             f"{points.shape[-1]}: draw them with network_points()")
+        if points.shape[-1] == 3:
+            return self.stem(points), None
+        w = self.stem.weight
+        xyz = F.linear(points[..., :3], w[:, :3], self.stem.bias)
+        return xyz + F.linear(points[..., 3:], w[:, 3:]), xyz
 
 
 class SelfAttention(nn.Module):
@@ -425,7 +470,8 @@ class PCNBVNet(nn.Module):
         self.mlp2 = _mlp([cfg.mlp1[-1], *cfg.mlp2, n_candidates], cfg.batchnorm, True)
 
     def forward(self, points: torch.Tensor, view_state: torch.Tensor) -> torch.Tensor:
-        """points : (B, N, 3), view_state : (B, M) -> predicted IG G_hat : (B, M), fp32."""
+        """points : (B, N, 3 + c), view_state : (B, M) -> predicted IG G_hat : (B, M), fp32
+        (c = len(cfg.input_organs): :func:`network_points` samples them)."""
         bf16 = resolve_precision(self.cfg.precision, points.device) == "bf16"
         with torch.autocast(points.device.type, torch.bfloat16, enabled=bf16):
             f0 = self.features(points)
@@ -486,3 +532,65 @@ def predict_ig(net: PCNBVNet, points: np.ndarray, visited: np.ndarray,
         out = net(p, v).float().cpu().numpy()
     net.train(was_training)
     return out[0] if single else out
+
+
+def organ_channels(organs: np.ndarray, input_organs: tuple[str, ...]) -> np.ndarray:
+    """(n, c) float32 organ channels of points labelled ``organs`` (n,) (indices into
+    ORGANS, or UNKNOWN): column j is 1 where a point is ``input_organs[j]``, else 0."""
+    wanted = np.array([ORGANS.index(o) for o in input_organs], dtype=np.intp)
+    return (np.asarray(organs)[:, None] == wanted[None, :]).astype(np.float32)
+
+
+def network_points(state: CycleState, cfg: NetworkConfig,
+                   rng: np.random.Generator) -> np.ndarray:
+    """The network's input drawn from a cycle's state: ``cfg.n_points`` points of P^a_t,
+    (n_points, 3) float32, or (n_points, 3 + c) with the organ channels of
+    ``cfg.input_organs``, each point's the label the cycle's segmenter gave it in the
+    capture it was fused from (:meth:`~sslnbv.env.cycle.CycleState.accumulated_organs`;
+    never the ground truth). The same draws of ``rng`` either way.
+
+    Raises
+    ------
+    ValueError
+        With organ channels, where the segmenter could not label the cycle's first
+        capture (the simulated one on a dataset or a sensor).
+    """
+    if not cfg.input_organs:
+        return sample_points(state.accumulated, cfg.n_points, rng)
+    if state.observations and state.observations[0].organ is None:
+        raise ValueError(f"the network reads the segmenter's {', '.join(cfg.input_organs)} "
+                         f"labels of every point (input_organs), but this cycle's segmenter "
+                         f"cannot label its captures (the simulated one knows the organs of "
+                         f"simulated plants only): plug in a model (segmenter "
+                         f"module:factory, docs: semantic.md), or use an xyz-only network")
+    channels = organ_channels(state.accumulated_organs(), cfg.input_organs)
+    return sample_points(np.hstack([state.accumulated, channels]), cfg.n_points, rng)
+
+
+def with_input_organs(net: PCNBVNet, input_organs: tuple[str, ...]) -> PCNBVNet:
+    """``net`` taking the organ channels of ``input_organs`` as well (``net`` itself
+    where it already does): an xyz-only network's first layer extended by zero weights
+    for the new channels, every other weight copied, so the result predicts exactly what
+    ``net`` did until training moves them (fine-tuning a plant-trained network into one
+    that sees the fruit).
+
+    Raises
+    ------
+    ValueError
+        Where ``net`` already reads other organ channels.
+    """
+    have = net.cfg.input_organs
+    if tuple(input_organs) == have:
+        return net
+    if have:
+        raise ValueError(f"the network reads the organ channels {', '.join(have)}, not "
+                         f"{', '.join(input_organs) or 'none'}: keep its input_organs "
+                         f"(leave the setting out), or start from an xyz-only network")
+    wider = PCNBVNet(dataclasses.replace(net.cfg, input_organs=tuple(input_organs)),
+                     net.n_candidates)
+    state = net.state_dict()
+    w = state["features.stem.weight"]
+    state["features.stem.weight"] = torch.cat(
+        [w, w.new_zeros(w.shape[0], len(input_organs))], dim=1)
+    wider.load_state_dict(state)
+    return wider.to(w.device).train(net.training)

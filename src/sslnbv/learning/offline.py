@@ -23,16 +23,15 @@ from sslnbv.learning.checkpoint import (
     CHECKPOINT_NAME,
     FORMAT_VERSION,
     config_dict,
-    load_checkpoint,
-    network_from_checkpoint,
+    init_network,
     rng_states,
     save_checkpoint,
 )
 from sslnbv.learning.config import OfflineConfig
 from sslnbv.learning.network import (
     build_network,
+    network_points,
     pick_device,
-    sample_points,
 )
 from sslnbv.learning.trainer import (
     EnvFactory,
@@ -119,7 +118,7 @@ def collect_cycle(run: _Run, cfg: OfflineConfig, env_factory: EnvFactory) -> Non
     state = cycle.reset(int(rng.integers(m)))
     ones = np.ones(m, dtype=np.float32)
     while run.samples < cfg.n_samples:
-        points = sample_points(state.accumulated, run.net.cfg.n_points, run.rngs["act"])
+        points = network_points(state, run.net.cfg, run.rngs["act"])
         labels = np.array([strong_label(cycle, v, cfg.label) for v in range(m)],
                           dtype=np.float32)
         run.buffer.add(points, state.view_state, labels, ones)
@@ -170,7 +169,7 @@ def _start(cfg: OfflineConfig, env_factory: EnvFactory, rng_seed: int,
     # M from a throw-away cycle on its own generator (the run's generators are untouched)
     m = env_factory(np.random.default_rng(val_seed + 1)).n_candidates
     if init_checkpoint is not None:
-        net = network_from_checkpoint(load_checkpoint(init_checkpoint), device)
+        net = init_network(init_checkpoint, cfg.network, device)
         if net.n_candidates != m:
             raise ValueError(f"{init_checkpoint} predicts {net.n_candidates} views, the "
                              f"environment has {m}; fine-tune only on the same view count")
@@ -178,7 +177,7 @@ def _start(cfg: OfflineConfig, env_factory: EnvFactory, rng_seed: int,
         net = build_network(cfg.network, m, device, torch_gen)
     optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_epochs,
                                           cfg.lr_gamma)
-    buffer = ReplayBuffer(cfg.n_samples, net.cfg.n_points, m)
+    buffer = ReplayBuffer(cfg.n_samples, net.cfg.n_points, m, net.cfg.in_channels)
     return _Run(net, optimizer, scheduler, buffer, rngs, torch_gen, rng_seed, val_seed,
                 next_checkpoint=cfg.checkpoint_every)
 

@@ -28,8 +28,7 @@ from sslnbv.learning.checkpoint import (
     CHECKPOINT_NAME,
     FORMAT_VERSION,
     config_dict,
-    load_checkpoint,
-    network_from_checkpoint,
+    init_network,
     rng_states,
     save_checkpoint,
 )
@@ -39,9 +38,9 @@ from sslnbv.learning.losses import weak_target
 from sslnbv.learning.network import (
     PCNBVNet,
     build_network,
+    network_points,
     pick_device,
     predict_ig,
-    sample_points,
 )
 from sslnbv.learning.trainer import (
     EnvFactory,
@@ -155,7 +154,8 @@ def _loop(run: OnlineRun, cfg: SSLConfig, env_factory: EnvFactory, out_dir: Path
 
         # (1) Predict G_hat_t for all M views from (P^a_t, V_t). The points sampled here
         #     are the ones stored in step 5, so the sample is exactly what the net saw.
-        points = sample_points(state.accumulated, net.cfg.n_points, rngs["act"])
+        #     With organ channels each point carries its segmenter label (input_organs).
+        points = network_points(state, net.cfg, rngs["act"])
         view_state = state.view_state  # a copy: step() below sets V_{t+1} in place
         predicted = predict_ig(actor, points, view_state, device)
         # (2) Epsilon-greedy choice of v_{t+1} among the unvisited views (Eq. 1).
@@ -377,7 +377,7 @@ def start_run(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
     check_label(cycle, cfg.label)
     m = cycle.n_candidates
     if init_checkpoint is not None:
-        net = network_from_checkpoint(load_checkpoint(init_checkpoint), device)
+        net = init_network(init_checkpoint, cfg.network, device)
         if net.n_candidates != m:
             raise ValueError(f"{init_checkpoint} predicts {net.n_candidates} views, the "
                              f"environment has {m}; fine-tune only on the same view count")
@@ -386,7 +386,7 @@ def start_run(cfg: SSLConfig, env_factory: EnvFactory, rng_seed: int,
     optimizer, scheduler = make_optimizer(net, cfg.lr, cfg.weight_decay, cfg.lr_step_updates,
                                           cfg.lr_gamma)
     state = cycle.reset(int(rngs["env"].integers(m)))
-    buffer = ReplayBuffer(cfg.buffer_size, net.cfg.n_points, m)
+    buffer = ReplayBuffer(cfg.buffer_size, net.cfg.n_points, m, net.cfg.in_channels)
     return OnlineRun(net, optimizer, scheduler, buffer, rngs, torch_gen, rng_seed, val_seed,
                      cycle, state, cycle_seed, n_cycles=1, epsilon=cfg.eps_ini)
 

@@ -20,7 +20,7 @@ import torch
 from sslnbv.env import CycleState, ReconstructionCycle
 from sslnbv.learning.augment import CandidateSymmetry, candidate_symmetry, turn_points
 from sslnbv.learning.checkpoint import checkpoint_meta, load_checkpoint, network_from_checkpoint
-from sslnbv.learning.network import pick_device, predict_ig, sample_points
+from sslnbv.learning.network import network_points, pick_device, predict_ig
 from sslnbv.planners.base import Planner
 
 
@@ -50,6 +50,10 @@ class LearnedPlanner(Planner):
         world (the cylinder is its own mirror image,
         :attr:`~sslnbv.learning.augment.CandidateSymmetry.mirror`), 2 x ``votes``
         predictions in all.
+
+    A network with organ channels (``NetworkConfig.input_organs``) reads the labels the
+    cycle's segmenter gives each capture; evaluation runs the checkpoint's own segmenter
+    (:func:`~sslnbv.evaluation.crossval.prepare_evaluation`).
     """
 
     def __init__(self, checkpoint: str | Path | None = None,
@@ -94,7 +98,7 @@ class LearnedPlanner(Planner):
         """(M,) predicted IG for every candidate from (P^a_t, V_t)."""
         start = time.perf_counter()
         if self.symmetry is None:
-            points = sample_points(state.accumulated, self.net.cfg.n_points, self.rng)
+            points = network_points(state, self.net.cfg, self.rng)
             ig = predict_ig(self.net, points, state.visited, self.device)
         else:
             ig = self._voted(state, self.symmetry)
@@ -107,8 +111,8 @@ class LearnedPlanner(Planner):
         ``src[t, j]``."""
         turns = vote_turns(self.votes, len(sym.angles_rad))
         worlds = [(int(k), m) for m in (False, True)[:1 + self.mirror] for k in turns]
-        points = np.stack([turn_points(sample_points(state.accumulated, self.net.cfg.n_points,
-                                                     self.rng), sym, k, m) for k, m in worlds])
+        points = np.stack([turn_points(network_points(state, self.net.cfg, self.rng), sym, k, m)
+                           for k, m in worlds])
         src = np.stack([sym.transform_source(k, m) for k, m in worlds])  # (worlds, M)
         ig = np.zeros(len(state.visited), dtype=np.float64)
         np.add.at(ig, src, predict_ig(self.net, points.astype(np.float32), state.visited[src],

@@ -67,8 +67,8 @@ def train_method(method: str, scenario: Scenario, out_dir: Path,
     run_fold = None if o.plants else o.fold  # chosen plants are no fold's
     overrides: dict = {"views_per_cycle": scenario.n_views}
     overrides.update(_label_settings(o))
-    if o.precision is not None:
-        overrides["network"] = {"precision": o.precision}
+    network = {"precision": o.precision, "input_organs": o.input_organs}
+    overrides["network"] = {k: v for k, v in network.items() if v is not None}
     key = _scenario_key(scenario)
     t0 = time.perf_counter()
     trainer: Callable[..., Path]  # the trainer with its config bound
@@ -116,13 +116,14 @@ def train_method(method: str, scenario: Scenario, out_dir: Path,
     factory = CycleFactory(scenario, train_plants, dataset=o.dataset, units=o.units,
                            label=cycle_label, sensor=o.sensor, target=semantic.target,
                            organ_weights=semantic.organ_weights, segmentation=o.segmentation)
-    factory.check_plants()
+    factory.check_plants(reads_organs=semantic.network.input_organs)
     with RunDirectory(out_dir, "train", job, RUN_OUTPUTS,
                       overwrite=o.overwrite and not o.resume,
                       resume=o.resume, adopt=partial(_recorded_job, job)):
         record = provenance(scenario, run_fold, train_plants, init,
                             resumed=Path(out_dir) / CHECKPOINT_NAME if o.resume else None)
-        if semantic.target or semantic.organ_weights:  # whose labels the network learnt
+        if semantic.target or semantic.organ_weights or semantic.network.input_organs:
+            # whose labels the network learnt, or reads: evaluation runs the same one
             record["segmentation"] = dataclasses.asdict(o.segmentation)
         where = f"fold {o.fold}" if run_fold else f"{len(train_plants)} chosen plants"
         with progress_bar(f"training {method} on {scenario.name} {where}", total) as bar:
@@ -149,17 +150,25 @@ def _init_network(cfg: C, init: Path | None, asked: dict) -> C:
     """``cfg`` with the network of the ``init`` checkpoint, the one that trains: a
     fine-tuned network keeps its shape, so the checkpoint records it, not the preset's.
     A shape setting in ``asked`` (``network.knn=8``) that differs from it cannot apply and
-    is refused; the precision (arithmetic, not shape) stays the config's."""
+    is refused; the precision (arithmetic, not shape) stays the config's. Organ channels
+    (``network.input_organs``) asked of an xyz-only init widen it; none asked keeps the
+    init's; others than an init's own are refused."""
     if init is None:
         return cfg
     trained = load_checkpoint(init)["network_config"]
     shape = {k: tuple(v) if isinstance(v, list) else v for k, v in trained.items()
-             if k != "precision"}
+             if k not in ("precision", "input_organs")}
     for name, value in asked.get("network", {}).items():
         if name in shape and shape[name] != value:
             raise ValueError(f"network.{name}={value} cannot apply when fine-tuning {init}: "
                              f"its network has {name}={shape[name]} and keeps its shape; "
                              f"drop the setting, or train a new network without init")
+    have, want = tuple(trained.get("input_organs") or ()), cfg.network.input_organs
+    if have and want and want != have:
+        raise ValueError(f"input_organs {','.join(want)} cannot apply when "
+                         f"fine-tuning {init}: its network reads {','.join(have)}; leave "
+                         f"input_organs out to keep them, or start from an xyz-only network")
+    shape["input_organs"] = want or have
     fields = {f.name for f in dataclasses.fields(cfg.network)}  # type: ignore[attr-defined]
     return apply_overrides(cfg, {"network": {k: v for k, v in shape.items() if k in fields}})
 

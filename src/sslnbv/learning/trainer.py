@@ -26,7 +26,7 @@ from sslnbv.learning.checkpoint import (
 )
 from sslnbv.learning.exploration import argmax_unvisited
 from sslnbv.learning.losses import weak_loss
-from sslnbv.learning.network import PCNBVNet, flushed_denormals, predict_ig, sample_points
+from sslnbv.learning.network import PCNBVNet, flushed_denormals, network_points, predict_ig
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +112,7 @@ def evaluate_cycles(net: PCNBVNet, env_factory: EnvFactory, n_cycles: int, n_vie
         cycle = env_factory(rng)
         state = cycle.reset(int(rng.integers(cycle.n_candidates)))
         while state.step < n_views:
-            points = sample_points(state.accumulated, net.cfg.n_points, rng)
+            points = network_points(state, net.cfg, rng)
             state = cycle.step(argmax_unvisited(
                 predict_ig(net, points, state.view_state, device), state.visited))
         scores.append(state.recon_ratio[-1] if state.recon_ratio else np.nan)
@@ -188,7 +188,7 @@ def restore_training(out_dir: Path, method: str, cfg: Any, lr_step: int, capacit
         group.update(adam_implementation(net))
     if scheduler is not None and ckpt["scheduler"] is not None:
         scheduler.load_state_dict(ckpt["scheduler"])
-    buffer = ReplayBuffer(capacity, net.cfg.n_points, net.n_candidates)
+    buffer = ReplayBuffer(capacity, net.cfg.n_points, net.n_candidates, net.cfg.in_channels)
     buffer.load_state_dict(ckpt["buffer"])
     rngs, torch_gen, _ = make_rngs(ckpt["extra"]["rng_seed"])
     restore_rng_states(ckpt["rng"], rngs, torch_gen)
