@@ -294,3 +294,15 @@ def test_mismatched_channels_give_one_clear_line(tiny_run, tmp_path):
                        "--segmenter", f"{plugin}:make", "--out", tmp_path / "eval")
     assert_one_line_error(code, out, "the network's input_organs stem: segmenter",
                           "blind.py:make cannot label the captures of toy", "plug in a model")
+
+
+def test_evaluate_runs_cycles_of_the_views_asked_for(tmp_path):
+    """Longer (or shorter) cycles than the scenario's n: what more views reach."""
+    code, out = invoke("evaluate", "--planner", "predefined", "--plants", "toy", "--reps", "1",
+                       "--workers", "1", "--views", "3", "--out", tmp_path / "three")
+    assert code == 0, out
+    summary = json.loads((tmp_path / "three" / "summary.json").read_text())
+    assert summary["views"] == 3 and len(summary["recon_ratio_mean"]) == 3
+    code, out = invoke("evaluate", "--planner", "random", "--plants", "toy", "--reps", "1",
+                       "--views", "34", "--out", tmp_path / "x")
+    assert_one_line_error(code, out, "--views must be at most 33")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -111,6 +112,7 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
     """Check everything and plan the episodes of :func:`run_evaluation`, running none."""
     planner = PlannerSpec(planner) if isinstance(planner, str) else planner
     check_planner(planner.name)
+    scenario = with_views(scenario, config.views)
     if config.dataset is not None:
         read_dataset_meta(config.dataset)  # fails clearly when it is not a dataset
     sets = fold_sets(scenario, config.folds, config.plants)
@@ -147,6 +149,16 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
                                         stop))
     return EvalJob(scenario, planner, Path(out_dir), config, sets, label, episodes, batches,
                    journal, run_dir=run_dir, target=target, segmentation=factory.segmentation)
+
+
+def with_views(scenario: Scenario, views: int | None) -> Scenario:
+    """``scenario`` with cycles of ``views`` views (itself for None)."""
+    if views is None:
+        return scenario
+    if views > scenario.n_candidates:
+        raise ValueError(f"views must be at most {scenario.n_candidates} (the scenario's "
+                         f"candidates), got {views}")
+    return dataclasses.replace(scenario, n_views=views)
 
 
 RESULT_FILES = (JOURNAL_NAME, "summary.json", "runs.csv", "recon_ratio.png",

@@ -35,6 +35,9 @@ class EvalConfig(Spec):
     """Cycles per fold."""
     plants: tuple[str, ...] | None = option(None, parse=items)
     """Test plants instead of the folds' (ids or mesh files): one fold of these."""
+    views: int | None = option(None, low=1)
+    """Views per cycle, the start view included (default: the scenario's n, 10 in S1 and
+    S2); more shows what longer cycles reach, e.g. every candidate."""
     dataset: Path | None = option(None, record="both")
     """Replay this pre-collected dataset instead of simulating."""
     seed: int = option(0, low=0, record="both")
