@@ -169,7 +169,7 @@ def test_votes_map_each_turn_back_to_its_own_candidates(monkeypatch):
         planner.reset(cycle, np.random.default_rng(0))
         cloud = rng.normal([*planner.symmetry.axis_xy_m, 0.6], 0.15, size=(40, 3))
         visited = rng.random(cycle.n_candidates) < 0.3
-        planner.net.cfg = SimpleNamespace(n_points=len(cloud))  # every point in each sample
+        planner.net.cfg = SimpleNamespace(n_points=len(cloud), input_organs=())  # all points
         np.testing.assert_allclose(
             planner.predict(SimpleNamespace(accumulated=cloud, visited=visited)),
             symmetric(None, cloud[None], visited[None], CPU)[0], rtol=1e-5)
