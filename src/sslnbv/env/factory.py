@@ -154,12 +154,6 @@ class CycleFactory:
         views are captured until one sees points. With a target, or ``reads_organs`` (a
         network's organ channels), also where the segmenter cannot label a capture."""
         carried: dict[str, set[str]] = {}
-        for plant in self.plants if reads_organs and self.target is None else ():
-            source = self._probe(plant, placement)
-            seen = next((v for v in range(len(source.candidates)) if len(source.capture(v))),
-                        0)
-            self._check_segmentable(plant, source, seen, "the network's input_organs "
-                                    + ",".join(reads_organs))
         for plant in self.plants:
             source = self._probe(plant, placement)
             seen = next((v for v in range(len(source.candidates)) if len(source.capture(v))),
@@ -170,6 +164,9 @@ class CycleFactory:
                 raise ValueError(self._no_points(plant, len(source.candidates)))
             if self.target is not None:
                 carried[plant] = self._check_segmentable(plant, source, seen)
+            elif reads_organs:
+                self._check_segmentable(plant, source, seen, "the network's input_organs "
+                                        + ",".join(reads_organs))
         if carried and not any(self.target in organs for organs in carried.values()):
             have = sorted({o for organs in carried.values() for o in organs}, key=ORGANS.index)
             raise ValueError(f"target {self.target}: none of the plants "
