@@ -8,6 +8,8 @@
 #   scripts/semantic.sh train FOLD NOISE [T]            fine-tune (snapshots 500 ... T)
 #   scripts/semantic.sh eval FOLD PLANT NOISE K [K ...] score snapshots K, on PLANT
 #   scripts/semantic.sh baselines FOLD PLANT            the references, on PLANT
+#   scripts/semantic.sh reach FOLD PLANT                the organ's R after every candidate
+#                                                       view (10 of the cycles, 33 views)
 # OUT (default runs/fruit) holds the runs, SSLNBV is the command (default .venv/bin/sslnbv),
 # WORKERS the evaluation processes (default 0: all cores), LABEL the label (default roi;
 # roi_scaled: the same ranking on log_count's scale), CHANNELS the organs whose segmenter
@@ -48,5 +50,9 @@ case $stage in
         score "$plant" plant-trained --planner "sslnbv@s1-fold$fold"
         score "$plant" ig-oracle-roi --planner ig-oracle --label roi
         for p in predefined random voxel; do score "$plant" "$p" --planner "$p"; done ;;
-  *) echo "usage: $0 train|eval|baselines FOLD ..." >&2; exit 2 ;;
+  reach) plant=$1  # what any planner can reach: every candidate, in the fixed order
+        $SSLNBV evaluate --scenario s1 --plants "$plant" --reps 10 --seed 0 --target fruit \
+          --views 33 --workers "${WORKERS:-0}" --planner predefined \
+          --out "$OUT/eval/s1-fold$fold-$plant/predefined-33views" ;;
+  *) echo "usage: $0 train|eval|baselines|reach FOLD ..." >&2; exit 2 ;;
 esac
