@@ -146,11 +146,13 @@ class CycleFactory:
                          "is in millimetres, load it with units='mm'; else scale the model "
                          "to the plant's size")
 
-    def check_plants(self, placement: Placement | None = None) -> None:
+    def check_plants(self, placement: Placement | None = None,
+                     reads_organs: tuple[str, ...] = ()) -> None:
         """Fail before a run when a plant yields no points in any view: wrong units, a
         plant outside the workspace, a camera that sees nothing. Simulated at
         ``placement`` (default: the nominal one), or the first pose of the dataset; the
-        views are captured until one sees points."""
+        views are captured until one sees points. With a target, or ``reads_organs`` (a
+        network's organ channels), also where the segmenter cannot label a capture."""
         carried: dict[str, set[str]] = {}
         for plant in self.plants:
             source = self._probe(plant, placement)
@@ -162,6 +164,9 @@ class CycleFactory:
                 raise ValueError(self._no_points(plant, len(source.candidates)))
             if self.target is not None:
                 carried[plant] = self._check_segmentable(plant, source, seen)
+            elif reads_organs:
+                self._check_segmentable(plant, source, seen, "the network's input_organs "
+                                        + ",".join(reads_organs))
         if carried and not any(self.target in organs for organs in carried.values()):
             have = sorted({o for organs in carried.values() for o in organs}, key=ORGANS.index)
             raise ValueError(f"target {self.target}: none of the plants "
@@ -169,12 +174,14 @@ class CycleFactory:
                              f"{', '.join(have)}): target one of those, or choose plants "
                              f"with {self.target}")
 
-    def _check_segmentable(self, plant: str, source: ViewSource, view: int) -> set[str]:
+    def _check_segmentable(self, plant: str, source: ViewSource, view: int,
+                           why: str | None = None) -> set[str]:
         """The organs ``plant``'s ground truth carries (every organ where it is unknown),
-        after checking that the segmenter labels a capture of ``source`` at ``view``."""
+        after checking that the segmenter labels a capture of ``source`` at ``view``
+        (needed for ``why``: default the target)."""
         cycle = self._cycle(source)
         if cycle.segmentation(view) is None:
-            raise ValueError(f"target {self.target}: segmenter "
+            raise ValueError(f"{why or f'target {self.target}'}: segmenter "
                              f"{self.segmentation.segmenter} cannot label the captures of "
                              f"{plant} (the simulated one knows the organs of simulated "
                              f"plants only, not of a dataset's or a sensor's): plug in a "
