@@ -11,8 +11,9 @@ import sslnbv
 
 PACKAGE = Path(sslnbv.__file__).parent
 LAYERS = {
-    # helpers every layer may use: specs, then files, progress bars, the optional Ray engine
-    "spec": 0, "files": 1, "progress": 1, "ray_support": 1,
+    # helpers every layer may use: specs, then their command-line parameters, files,
+    # progress bars, the optional Ray engine
+    "spec": 0, "spec_cli": 1, "files": 1, "progress": 1, "ray_support": 1,
     "geometry": 2, "world": 3, "env": 4, "planners": 5, "learning": 6, "evaluation": 7,
     # side by side above the evaluation, never importing one another; the speed table
     # above them (it times the ROS transport)

@@ -12,7 +12,7 @@ its checks are given with :func:`option`::
 Construction checks every field, whatever the entry point (a CLI flag, ``--set``, a
 sweep's TOML, Python): ``Protocol(reps=0)`` raises ``ValueError: Protocol.reps must be at
 least 1, got 0``. The command line builds its options from the same fields
-(:mod:`sslnbv.cli.specs`), and a run records the fields marked ``record``.
+(:mod:`sslnbv.spec_cli`), and a run records the fields marked ``record``.
 """
 
 from __future__ import annotations

@@ -18,9 +18,9 @@ from typing import Any
 import typer
 import typer.core
 
-from sslnbv.cli.specs import with_specs
 from sslnbv.files import describe_error, log_traceback
 from sslnbv.progress import console
+from sslnbv.spec_cli import with_specs
 
 try:  # Typer vendors Click in its recent releases; older ones use Click itself
     from typer._click import exceptions as click_errors
@@ -87,7 +87,7 @@ def _in_flag_terms(err: BaseException, flags: dict[str, str]) -> BaseException:
 def command(fn: Callable[..., Any] | None = None, /, hide: tuple[str, ...] = (),
             defaults: dict[str, Any] | None = None, **specs: type) -> Any:
     """Register ``fn`` as a command (``@command``), or one taking the fields of ``specs``
-    as options (``@command(world=WorldSpec)``: :func:`~sslnbv.cli.specs.with_specs`);
+    as options (``@command(world=WorldSpec)``: :func:`~sslnbv.spec_cli.with_specs`);
     errors end in one clear line (see the module doc)."""
     if fn is None:
         return functools.partial(command, hide=hide, defaults=defaults, **specs)

@@ -1,5 +1,5 @@
 """The commands (docs: the CLI reference). Their options come from the fields of the specs
-they take (:mod:`sslnbv.cli.specs`); each command is a library call and its report."""
+they take (:mod:`sslnbv.spec_cli`); each command is a library call and its report."""
 
 from __future__ import annotations
 

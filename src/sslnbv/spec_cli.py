@@ -1,10 +1,11 @@
-"""Command-line options made from spec fields (:mod:`sslnbv.spec`), never retyped.
+"""Command-line parameters made from spec fields (:mod:`sslnbv.spec`), never retyped: the
+generic layer between specs and a Typer app, what ``tyro`` is for dataclasses.
 
-``@with_specs(planner=PlannerSpec, config=EvalConfig)`` gives a command one option per
-field of those specs (a nested spec's fields in its place), with the field's docstring
-as help, its default, and ``flag`` or its name as the flag; the command receives the
-built specs. A field is checked where it is declared, so a bad value ends in the
-field's own message.
+``@with_specs(planner=PlannerSpec, config=EvalConfig)`` gives a function one parameter per
+field of those specs (a nested spec's fields in its place), with the field's docstring as
+help, its default, and ``flag`` or its name as the flag; the function receives the built
+specs. A field is checked where it is declared, so a bad value ends in the field's own
+message. Nothing here knows a command: ``sslnbv.cli`` registers its commands with them.
 """
 
 from __future__ import annotations
@@ -42,13 +43,14 @@ def _flag_type(hint: Any, meta: typing.Mapping[str, Any]) -> Any:
 
 
 def _flag(f: Any) -> str:
+    """The flag of field ``f``: its ``flag``, else its name with dashes."""
     return "--" + (f.metadata.get("flag") or f.name.replace("_", "-"))
 
 
 def spec_parameters(cls: type, hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = None
                     ) -> list[inspect.Parameter]:
-    """The command's parameters for the fields of spec ``cls`` (``hide``: left out;
-    ``defaults``: this command's own defaults)."""
+    """Keyword parameters for the fields of spec ``cls`` that the command line offers
+    (``hide``: left out; ``defaults``: a command's own defaults of some)."""
     params = []
     for path, f in flat_fields(cls):
         if not f.metadata.get("cli", True) or f.name in hide:
