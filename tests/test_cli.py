@@ -51,6 +51,7 @@ def test_scan_gives_ig_and_rising_ratio(tmp_path):
     (("scan", "--plant", "T99", "--views", "0"), "unknown plant"),
     (("scan", "--plant", "toy", "--views", "0", "--pose", "1,2"), "--pose"),
     (("scan", "--plant", "{tmp}/missing/plant.obj", "--views", "0"), "plant.obj"),
+    (("scan", "--plant", "toy", "--views", "0", "--out", "{tmp}"), "is a folder; give a PLY"),
     (("evaluate", "--planner", "nope", "--out", "{tmp}/x"), "unknown planner"),
     (("evaluate", "--planner", "sslnbv", "--plants", "toy", "--reps", "1", "--out", "{tmp}/x",
       "--checkpoint", "{tmp}/missing.pt"), "checkpoint"),
@@ -186,13 +187,14 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
 
 @pytest.mark.slow
 def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
+    from sslnbv.learning.config import TrainSpec
     from sslnbv.learning.train import train_method
     from sslnbv.studies.experiment import Experiment, run_experiment
 
     s1 = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                  plants=tuple(toy_objs), folds=((toy_objs[0],),))
-    init = {m: Path(train_method(m, s1, tmp_path / m, preset="tiny", samples=8)["checkpoint"])
-            for m in ("sslnbv", "pcnbv")}
+    init = {m: Path(train_method(TrainSpec(m, preset="tiny", samples=8), s1, tmp_path / m)[
+        "checkpoint"]) for m in ("sslnbv", "pcnbv")}
     world = replace(get_scenario("rw"), camera=CameraIntrinsics(160, 120),
                     plants=tuple(toy_objs), folds=((toy_objs[1],), (toy_objs[0],)))
     with pytest.raises(ValueError, match="rw has folds 1-2"):

@@ -60,13 +60,14 @@ def test_retime_runs_the_learned_planner_again_on_the_cpu(tmp_path, toy_objs):
 
     from sslnbv.evaluation.crossval import evaluate_planner
     from sslnbv.geometry.camera import CameraIntrinsics
+    from sslnbv.learning.config import TrainSpec
     from sslnbv.learning.train import train_method
     from sslnbv.studies.experiment import retime
     from sslnbv.world.scenarios import get_scenario
 
     world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                     plants=tuple(toy_objs), folds=((toy_objs[0],),))
-    ckpt = train_method("sslnbv", world, tmp_path / "run", preset="tiny")["checkpoint"]
+    ckpt = train_method(TrainSpec(preset="tiny"), world, tmp_path / "run")["checkpoint"]
     first = [{**evaluate_planner(world, p, tmp_path / p, checkpoint=c, reps=2, workers=1),
               "label": p} for p, c in (("random", None), ("sslnbv", ckpt))]
     again = retime(world, first, tmp_path / "timing", "cpu", reps=1)

@@ -61,10 +61,11 @@ def test_a_planner_without_scores_is_refused(toy_world):
 
 
 def test_a_learned_planner_is_ranked_on_plants_it_never_saw(toy_world, tmp_path):
+    from sslnbv.learning.config import TrainSpec
     from sslnbv.learning.train import train_method
 
-    ckpt = str(train_method("sslnbv", toy_world, tmp_path / "net", fold=1,
-                            preset="tiny")["checkpoint"])
+    ckpt = str(train_method(TrainSpec(fold=1, preset="tiny"), toy_world,
+                            tmp_path / "net")["checkpoint"])
     result = ranking_quality(toy_world, Ranking((PlannerSpec("sslnbv", ckpt),), fold=1, reps=1,
                                                 steps=2))
     measures = result["planners"][f"sslnbv@{ckpt}"]

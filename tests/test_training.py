@@ -44,6 +44,7 @@ def test_training_in_emulated_bf16_is_warned_of(tmp_path, toy_objs, caplog):
     from dataclasses import replace
 
     from sslnbv.geometry.camera import CameraIntrinsics
+    from sslnbv.learning.config import TrainSpec
     from sslnbv.learning.network import bf16_is_fast, pick_device
     from sslnbv.learning.train import train_method
     from sslnbv.world.scenarios import get_scenario
@@ -51,11 +52,11 @@ def test_training_in_emulated_bf16_is_warned_of(tmp_path, toy_objs, caplog):
     world = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                     plants=tuple(toy_objs), folds=((toy_objs[0],),))
     with caplog.at_level("WARNING", logger="sslnbv.learning.train"):
-        train_method("sslnbv", world, tmp_path / "bf16", preset="tiny", iterations=2,
-                     precision="bf16")
+        train_method(TrainSpec(preset="tiny", iterations=2, precision="bf16"), world,
+                     tmp_path / "bf16")
     assert ("emulated" in caplog.text) == (not bf16_is_fast(pick_device()))
     caplog.clear()
     with caplog.at_level("WARNING", logger="sslnbv.learning.train"):
-        train_method("sslnbv", world, tmp_path / "auto", preset="tiny", iterations=2,
-                     precision="auto")
+        train_method(TrainSpec(preset="tiny", iterations=2, precision="auto"), world,
+                     tmp_path / "auto")
     assert "emulated" not in caplog.text

@@ -14,7 +14,6 @@ from sslnbv.cli.app import command, output
 from sslnbv.env.factory import Collect, Scan, collect_plants, scan_views
 from sslnbv.evaluation.protocol import Comparison, EvalConfig, Ranking, Show
 from sslnbv.files import check_folder
-from sslnbv.geometry.cloud import write_ply
 from sslnbv.learning.config import ActorConfig, TrainSpec
 from sslnbv.planners.base import PlannerSpec
 from sslnbv.progress import console, print_table
@@ -56,11 +55,7 @@ def plants(calibration: Calibration, json_out: bool = JSON,
 def scan(world: WorldSpec, scan: Scan, json_out: bool = JSON,
          out: Path | None = typer.Option(None, help="Write the fused cloud to this PLY.")) -> None:
     """Simulate the camera (or drive the --sensor) at candidate views and fuse the clouds."""
-    if out is not None and out.is_dir():
-        raise IsADirectoryError(f"--out {out} is a folder; give a PLY file name")
-    state = scan_views(world.build(), scan)
-    if out is not None:
-        write_ply(out, state.accumulated)
+    state = scan_views(world.build(), scan, out)
     output({"points": len(state.accumulated), "ig": [round(g, 6) for g in state.ig],
             "recon_ratio": [round(x, 6) for x in state.recon_ratio]}, json_out,
            *_view_lines([f"view {v:3d}: " for v in scan.views], state.ig, state.recon_ratio),
@@ -149,9 +144,7 @@ def train(world: WorldSpec, job: TrainSpec, actors: ActorConfig, json_out: bool 
     """Train SSL-NBV online or PC-NBV offline on a fold's training plants."""
     from sslnbv.learning.train import train_method
 
-    options = {k: getattr(job, k) for k in job.__dataclass_fields__ if k != "method"}
-    r = train_method(job.method, world.build(), out, actors if actors.actors else None,
-                     **options)
+    r = train_method(job, world.build(), out, actors)
     output(r, json_out, f"{job.method}: {r['iterations']} iterations, {r['annotations']} "
            f"annotations, checkpoint {r['checkpoint']}")
 

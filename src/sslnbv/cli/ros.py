@@ -38,8 +38,7 @@ def ros_node(world: WorldSpec, planner: PlannerSpec, config: EvalConfig, request
     from sslnbv.ros.node import run_cycles, run_training
 
     if train:
-        result = run_training(world.build(), out, request, config.seed, planner.checkpoint,
-                              config.plants, ros_args)
+        result = run_training(world.build(), planner, out, config, request, ros_args)
         console.print(f"sslnbv on the robot: {result['iterations']} iterations, "
                       f"checkpoint {result['checkpoint']}")
         return

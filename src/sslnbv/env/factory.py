@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from sslnbv.env.cycle import CycleState, ReconstructionCycle, organ_weight_table, target_index
+from sslnbv.geometry.cloud import write_ply
 from sslnbv.geometry.metrics import get_label
 from sslnbv.spec import Spec, floats, ints, items, option
 from sslnbv.world.ground_truth import ground_truth_cloud, ground_truth_organs
@@ -263,8 +264,11 @@ class Scan(Spec):
             raise ValueError("views needs at least one view index")
 
 
-def scan_views(scenario: Scenario, scan: Scan) -> CycleState:
-    """The cycle of ``scan`` in ``scenario``; its state after the last view."""
+def scan_views(scenario: Scenario, scan: Scan, out: Path | None = None) -> CycleState:
+    """The cycle of ``scan`` in ``scenario``; its state after the last view (its fused
+    cloud also written to the PLY file ``out`` where given)."""
+    if out is not None and Path(out).is_dir():
+        raise IsADirectoryError(f"out {out} is a folder; give a PLY file name")
     bad = [v for v in scan.views if not 0 <= v < scenario.n_candidates]
     if bad:
         raise ValueError(f"views {','.join(map(str, bad))} out of range: the scenario has "
@@ -278,6 +282,8 @@ def scan_views(scenario: Scenario, scan: Scan) -> CycleState:
     state = cycle.reset(scan.views[0])
     for v in scan.views[1:]:
         state = cycle.step(v)
+    if out is not None:
+        write_ply(out, state.accumulated)
     return state
 
 

@@ -48,17 +48,19 @@ RUN_OUTPUTS = (*RUN_FILES, "checkpoint-*.pt")
 """Every file a run writes, its snapshots included: what ``overwrite`` replaces."""
 
 
-def train_method(method: str, scenario: Scenario, out_dir: Path,
-                 actors: ActorConfig | None = None, **options: Any) -> dict:
-    """Train ``method`` and return a summary (iterations, annotations, checkpoint, time);
-    ``options`` are the fields of :class:`TrainSpec`.
+def train_method(o: TrainSpec, scenario: Scenario, out_dir: Path,
+                 actors: ActorConfig | None = None) -> dict:
+    """Train the run ``o`` describes and return a summary (iterations, annotations,
+    checkpoint, time).
 
     ``out_dir`` is held by this process for the run (:class:`~sslnbv.files.RunDirectory`);
     a run already in it is replaced only with ``overwrite`` and continued with ``resume``.
-    ``actors``: SSL-NBV with k robots feeding one learner (:mod:`~sslnbv.learning.actors`).
+    ``actors``: SSL-NBV with k robots feeding one learner (:mod:`~sslnbv.learning.actors`;
+    none or 0 actors: the sequential loop).
     """
-    o = TrainSpec(method=method, **options)
-    init = o.init
+    method, init = o.method, o.init
+    if actors is not None and actors.actors == 0:
+        actors = None
     if init is not None and not resolve_checkpoint(init).is_file():
         raise FileNotFoundError(f"init checkpoint not found: {init}")
     if o.dataset is not None:

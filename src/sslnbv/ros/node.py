@@ -137,18 +137,19 @@ def run_cycles(scenario: Scenario, planner: PlannerSpec | str, out_dir: Path,
     return finish_evaluation(job)
 
 
-def run_training(scenario: Scenario, out_dir: Path, request: TrainRequest, seed: int,
-                 init: str | Path | None, plants: tuple[str, ...] | None,
-                 argv: list[str] | None = None) -> dict:
-    """Online SSL-NBV training with the robot capturing every view (checkpointed;
+def run_training(scenario: Scenario, planner: PlannerSpec, out_dir: Path, config: EvalConfig,
+                 request: TrainRequest, argv: list[str] | None = None) -> dict:
+    """Online SSL-NBV training with the robot capturing every view, from ``planner``'s
+    checkpoint where it names one, on ``config``'s plants and seed (checkpointed;
     ``request.resume`` continues the run in ``out_dir``)."""
+    from sslnbv.learning.config import TrainSpec
     from sslnbv.learning.train import train_method
 
     require_ros()
     start_node(argv)
     make_sensor(scenario)
-    return train_method("sslnbv", scenario, out_dir, fold=request.fold,
-                        iterations=request.iterations, preset=request.preset,
-                        init=Path(init) if init is not None else None,
-                        resume=request.resume, seed=seed, plants=plants,
-                        overwrite=False, sensor=SENSOR_SPEC)
+    init = Path(planner.checkpoint) if planner.checkpoint is not None else None
+    return train_method(TrainSpec("sslnbv", fold=request.fold, iterations=request.iterations,
+                                  preset=request.preset, init=init, resume=request.resume,
+                                  seed=config.seed, plants=config.plants, sensor=SENSOR_SPEC),
+                        scenario, out_dir)

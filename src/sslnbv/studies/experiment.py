@@ -41,6 +41,7 @@ from sslnbv.evaluation.crossval import (
 from sslnbv.evaluation.figures import plot_recon_curves
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME
+from sslnbv.learning.config import TrainSpec
 from sslnbv.learning.train import offline_annotations, train_method
 from sslnbv.planners.base import PlannerSpec
 from sslnbv.ray_support import Execution
@@ -144,12 +145,12 @@ def _train(method: str, scenario: Scenario, b: Budget, out_dir: Path, fold: int,
     method, _, label = method.partition(":")
     keep = (f"snapshot_at={','.join(map(str, snapshots))}",) if snapshots else ()
     resume = not b.redo and (Path(out_dir) / CHECKPOINT_NAME).is_file()  # a rerun: go on
-    return train_method(method, scenario, out_dir, fold=fold, preset=b.preset, seed=seed,
-                        overwrite=not resume,
-                        dataset=dataset, init=init, resume=resume,
-                        settings=keep + ((f"label={label}",) if label else ()),
-                        iterations=b.iterations if method == "sslnbv" else None,
-                        samples=b.pcnbv_samples if method == "pcnbv" else None)
+    job = TrainSpec(method, fold=fold, preset=b.preset, seed=seed, overwrite=not resume,
+                    dataset=dataset, init=init, resume=resume,
+                    settings=keep + ((f"label={label}",) if label else ()),
+                    iterations=b.iterations if method == "sslnbv" else None,
+                    samples=b.pcnbv_samples if method == "pcnbv" else None)
+    return train_method(job, scenario, out_dir)
 
 
 def _train_runs(scenario: Scenario, b: Budget, execution: Execution,

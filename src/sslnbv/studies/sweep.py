@@ -46,7 +46,7 @@ from sslnbv.evaluation.crossval import (
 from sslnbv.geometry.camera import CameraIntrinsics
 from sslnbv.geometry.metrics import get_label
 from sslnbv.learning.checkpoint import CHECKPOINT_NAME
-from sslnbv.learning.config import METHODS, apply_overrides
+from sslnbv.learning.config import METHODS, TrainSpec, apply_overrides
 from sslnbv.learning.train import train_method
 from sslnbv.planners.base import PlannerSpec, check_planner
 from sslnbv.ray_support import Execution
@@ -242,12 +242,12 @@ def _train_all(points: list[Point], spec: SweepSpec, worlds: dict[str, Scenario]
 
 def train_point(p: Point, spec: SweepSpec, world: Scenario, run_dir: Path, fold: int) -> dict:
     """Train point ``p`` on ``fold`` into ``run_dir``, going on from a run already there."""
-    return train_method(p.method, world, run_dir, fold=fold, preset=p.preset, seed=p.seed,
-                        label=p.label if p.method == "sslnbv" else None,
-                        iterations=spec.iterations if p.method == "sslnbv" else None,
-                        samples=spec.samples if p.method == "pcnbv" else None,
-                        resume=(run_dir / CHECKPOINT_NAME).is_file(),
-                        overwrite=not (run_dir / CHECKPOINT_NAME).is_file())
+    resume = (run_dir / CHECKPOINT_NAME).is_file()
+    return train_method(TrainSpec(p.method, fold=fold, preset=p.preset, seed=p.seed,
+                                  label=p.label if p.method == "sslnbv" else None,
+                                  iterations=spec.iterations if p.method == "sslnbv" else None,
+                                  samples=spec.samples if p.method == "pcnbv" else None,
+                                  resume=resume, overwrite=not resume), world, run_dir)
 
 
 def write_table(out: Path, points: list[Point], baseline: str) -> Path:
