@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -21,8 +22,8 @@ def progress_bar(description: str, total: int) -> Iterator:
         yield lambda n=1: bar.advance(task, n)
 
 
-def print_table(title: str, columns: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
-    """A table of text ``rows`` under ``columns`` on the console."""
+def text_table(title: str, columns: tuple[str, ...], rows: list[tuple[str, ...]]) -> Any:
+    """A Rich table of text ``rows`` under ``columns``, for the console."""
     from rich.table import Table
 
     table = Table(title=title)
@@ -30,4 +31,4 @@ def print_table(title: str, columns: tuple[str, ...], rows: list[tuple[str, ...]
         table.add_column(col, no_wrap=True)
     for row in rows:
         table.add_row(*row)
-    console.print(table)
+    return table

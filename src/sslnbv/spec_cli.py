@@ -1,16 +1,15 @@
 """Command-line parameters made from spec fields (:mod:`sslnbv.spec`), never retyped: the
 generic layer between specs and a Typer app, what ``tyro`` is for dataclasses.
 
-``@with_specs(planner=PlannerSpec, config=EvalConfig)`` gives a function one parameter per
-field of those specs (a nested spec's fields in its place), with the field's docstring as
-help, its default, and ``flag`` or its name as the flag; the function receives the built
-specs. A field is checked where it is declared, so a bad value ends in the field's own
-message. Nothing here knows a command: ``sslnbv.cli`` registers its commands with them.
+:func:`spec_parameters` gives one parameter per field of a spec (a nested spec's fields in
+its place), with the field's docstring as help, its default, and ``flag`` or its name as
+the flag; :func:`~sslnbv.spec.build_specs` builds the specs back from the values given. A
+field is checked where it is declared, so a bad value ends in the field's own message.
+Nothing here knows a command: ``sslnbv.cli`` registers its commands with them.
 """
 
 from __future__ import annotations
 
-import functools
 import inspect
 import re
 import types
@@ -22,7 +21,7 @@ from typing import Any
 
 import typer
 
-from sslnbv.spec import build_specs, field_help, flat_fields
+from sslnbv.spec import field_help, flat_fields
 
 FLAG_TYPES = (str, int, float, bool, Path)
 
@@ -81,9 +80,10 @@ def _help(owner: type, f: Any) -> str:
     return text
 
 
-def _flags(own: list[inspect.Parameter], specs: dict[str, type], offered: set[str]
-           ) -> dict[str, str]:
-    """The flag of each parameter, by its name and, for a field, by its owner's name too
+def flag_names(own: list[inspect.Parameter], specs: dict[str, type], offered: set[str]
+               ) -> dict[str, str]:
+    """The flag of each parameter offered (``own`` ones and the fields of ``specs`` among
+    ``offered``), by its name and, for a field, by its owner's name too
     (``EvalConfig.reps``: ``--reps``; ``PlannerSpec.name`` and ``name``: ``--planner``)."""
     flags = {p.name: "--" + p.name.replace("_", "-") for p in own}
     for cls in specs.values():
@@ -93,37 +93,14 @@ def _flags(own: list[inspect.Parameter], specs: dict[str, type], offered: set[st
     return flags
 
 
+def own_parameters(fn: Callable, specs: dict[str, type]) -> list[inspect.Parameter]:
+    """The parameters of ``fn`` but those named in ``specs``, their type hints resolved."""
+    hints = typing.get_type_hints(fn)
+    return [p.replace(annotation=hints.get(p.name, p.annotation))
+            for p in inspect.signature(fn).parameters.values() if p.name not in specs]
+
+
 def _owner(cls: type, path: tuple[str, ...]) -> type:
     for part in path[:-1]:
         cls = typing.get_type_hints(cls)[part]
     return cls
-
-
-def with_specs(hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = None,
-               **specs: type) -> Callable[[Callable], Callable]:
-    """Decorate a command whose parameters named in ``specs`` are those specs: the
-    command line offers their fields instead (but those in ``hide``; ``defaults``: the
-    command's own defaults of some). The command's ``flags`` name each parameter's flag."""
-
-    def wrap(fn: Callable) -> Callable:
-        hints = typing.get_type_hints(fn)
-        own = [p.replace(annotation=hints.get(p.name, p.annotation))
-               for p in inspect.signature(fn).parameters.values() if p.name not in specs]
-        added = {name: spec_parameters(cls, hide, defaults) for name, cls in specs.items()}
-        params = own + [p for ps in added.values() for p in ps]
-        if len(params) != len({p.name for p in params}):
-            raise TypeError(f"{fn.__name__}: two options share a name in {params}")
-
-        @functools.wraps(fn)
-        def run(**kwargs: Any) -> Any:  # a flag's text is parsed by its field (parse=...)
-            built = {name: build_specs((cls,), {p.name: kwargs.pop(p.name)
-                                                for p in added[name]})[0]
-                     for name, cls in specs.items()}
-            return fn(**kwargs, **built)
-
-        run.flags = _flags(own, specs, {p.name for p in params})  # type: ignore[attr-defined]
-        run.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
-        run.__annotations__ = {}  # those of the signature: resolved here, not strings
-        return run
-
-    return wrap

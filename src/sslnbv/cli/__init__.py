@@ -4,9 +4,9 @@ modules register on it."""
 
 from __future__ import annotations
 
-from sslnbv.cli.app import app, command, emit_json
+from sslnbv.cli.app import Report, app, command
 
-__all__ = ["app", "command", "emit_json", "main"]
+__all__ = ["Report", "app", "command", "main"]
 
 
 def main() -> None:

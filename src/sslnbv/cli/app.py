@@ -1,18 +1,22 @@
-"""The ``sslnbv`` Typer app and what every command shares: one-line errors, ``--json``.
+"""The ``sslnbv`` Typer app and what every command shares: options from specs, what it
+reports, one-line errors.
 
-Every error a user can cause (bad arguments, files, OS errors) ends in one line naming what
-was wrong and exit code 2; anything else in one line and exit code 1. Either way the
-traceback goes to :func:`sslnbv.files.error_log_path`, and ``--debug`` shows it.
+A command returns its :class:`Report`, printed for a reader or, with ``--json``, as one
+JSON object on stdout. Every error a user can cause (bad arguments, files, OS errors) ends
+in one line naming what was wrong and exit code 2; anything else in one line and exit code
+1. Either way the traceback goes to :func:`sslnbv.files.error_log_path`, and ``--debug``
+shows it.
 """
 
 from __future__ import annotations
 
 import functools
-import json
+import inspect
 import re
 import sys
 import traceback
 from collections.abc import Callable
+from json import dumps
 from typing import Any
 
 import typer
@@ -20,7 +24,8 @@ import typer.core
 
 from sslnbv.files import describe_error, log_traceback
 from sslnbv.progress import console
-from sslnbv.spec_cli import with_specs
+from sslnbv.spec import build_specs
+from sslnbv.spec_cli import flag_names, own_parameters, spec_parameters
 
 try:  # Typer vendors Click in its recent releases; older ones use Click itself
     from typer._click import exceptions as click_errors
@@ -51,12 +56,31 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, cls=OneLineErrors,
 
 USER_ERRORS = (ValueError, KeyError, OSError)
 _OPTIONS = {"debug": False}
+JSON = inspect.Parameter("json_out", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=bool,
+                         default=typer.Option(False, "--json",
+                                              help="Print one JSON object on stdout."))
+
 
 @app.callback()
 def _global_options(
     debug: bool = typer.Option(False, "--debug", help="Show the traceback of an error."),
 ) -> None:
     _OPTIONS["debug"] = debug
+
+
+class Report:
+    """What a command reports: ``lines`` (text or Rich renderables) for a reader; with
+    ``--json``, its ``result`` alone as one JSON object on stdout."""
+
+    def __init__(self, result: Any, *lines: Any) -> None:
+        self.result, self.lines = result, lines
+
+    def show(self, as_json: bool) -> None:
+        if as_json:
+            sys.stdout.write(dumps(self.result) + "\n")
+            return
+        for line in self.lines:
+            console.print(line)
 
 
 def _fail(err: BaseException, code: int) -> typer.Exit:
@@ -84,20 +108,29 @@ def _in_flag_terms(err: BaseException, flags: dict[str, str]) -> BaseException:
     return err if text == original else ValueError(text)
 
 
-def command(fn: Callable[..., Any] | None = None, /, hide: tuple[str, ...] = (),
-            defaults: dict[str, Any] | None = None, **specs: type) -> Any:
-    """Register ``fn`` as a command (``@command``), or one taking the fields of ``specs``
-    as options (``@command(world=WorldSpec)``: :func:`~sslnbv.spec_cli.with_specs`);
-    errors end in one clear line (see the module doc)."""
+def command(fn: Callable[..., Report] | None = None, /, *, json: bool = False,
+            hide: tuple[str, ...] = (), defaults: dict[str, Any] | None = None,
+            **specs: type) -> Any:
+    """Register ``fn``, which returns its :class:`Report`, as a command (``@command``);
+    with ``json`` it takes ``--json``. Its parameters named in ``specs`` are those specs
+    (``@command(world=WorldSpec)``): the command line offers their fields instead (but
+    those in ``hide``; ``defaults``: this command's own defaults of some), and ``fn`` is
+    given them built. Errors end in one clear line (see the module doc)."""
     if fn is None:
-        return functools.partial(command, hide=hide, defaults=defaults, **specs)
-    options = with_specs(hide, defaults, **specs)(fn)
-    flags = options.flags  # type: ignore[attr-defined]
+        return functools.partial(command, json=json, hide=hide, defaults=defaults, **specs)
+    own = ([JSON] if json else []) + own_parameters(fn, specs)
+    fields = {name: spec_parameters(cls, hide, defaults) for name, cls in specs.items()}
+    params = own + [p for ps in fields.values() for p in ps]
+    if len(params) != len({p.name for p in params}):
+        raise TypeError(f"{fn.__name__}: two options share a name in {params}")
+    flags = flag_names(own, specs, {p.name for p in params})
 
-    @functools.wraps(options)
-    def run(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return options(*args, **kwargs)
+    def run(json_out: bool = False, **kwargs: Any) -> None:
+        try:  # a flag's text is parsed by its field (option(parse=...))
+            built = {name: build_specs((cls,), {p.name: kwargs.pop(p.name)
+                                                for p in fields[name]})[0]
+                     for name, cls in specs.items()}
+            fn(**kwargs, **built).show(json_out)
         except (typer.Exit, typer.Abort, KeyboardInterrupt):
             raise
         except USER_ERRORS as err:
@@ -105,17 +138,6 @@ def command(fn: Callable[..., Any] | None = None, /, hide: tuple[str, ...] = (),
         except Exception as err:  # noqa: BLE001 - a bug: one line here, traceback logged
             raise _fail(err, 1) from None
 
+    run.__doc__ = fn.__doc__
+    run.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
     return app.command(fn.__name__.rstrip("_").replace("_", "-"))(run)
-
-
-def emit_json(obj: Any) -> None:
-    """The one JSON object of ``--json`` on stdout."""
-    sys.stdout.write(json.dumps(obj) + "\n")
-
-
-def output(obj: Any, json_out: bool, *lines: Any) -> None:
-    """``obj`` as the JSON object of ``--json``, else ``lines`` for a reader."""
-    if json_out:
-        return emit_json(obj)
-    for line in lines:
-        console.print(line)

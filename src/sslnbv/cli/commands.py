@@ -1,5 +1,6 @@
 """The commands (docs: the CLI reference). Their options come from the fields of the specs
-they take (:mod:`sslnbv.spec_cli`); each command is a library call and its report."""
+they take (:func:`~sslnbv.cli.app.command`); each is a library call returning what it
+reports."""
 
 from __future__ import annotations
 
@@ -10,71 +11,58 @@ import typer
 
 from sslnbv.bench.measure import Bench, run_bench
 from sslnbv.bench.table import render_bench
-from sslnbv.cli.app import command, output
-from sslnbv.env.factory import Collect, Scan, collect_plants, scan_views
+from sslnbv.cli.app import Report, command
+from sslnbv.env.factory import Collect, Scan, collect_plants, scan_lines, scan_result, scan_views
 from sslnbv.evaluation.protocol import Comparison, EvalConfig, Ranking, Show
 from sslnbv.files import check_folder
 from sslnbv.learning.config import ActorConfig, TrainSpec
 from sslnbv.planners.base import PlannerSpec
-from sslnbv.progress import console, print_table
+from sslnbv.progress import text_table
 from sslnbv.ray_support import Execution
 from sslnbv.spec import items
 from sslnbv.studies.config import Calibration, DemoConfig, Experiment
-from sslnbv.world.plants import list_plants
+from sslnbv.world.plants import list_plants, plants_table
 from sslnbv.world.rosbag import BagTopics, bag_to_dataset
 from sslnbv.world.scenarios import WorldSpec
 
-JSON = typer.Option(False, "--json", help="Print one JSON object on stdout.")
 
-
-def _view_lines(heads: list[str], ig: list[float], ratio: list[float]) -> list[str]:
-    """A line per view of a cycle: its head, IG, and R where the cycle measures it."""
-    return [f"{head}IG {ig[i]:.4f}" + (f"   R {ratio[i]:.4f}" if ratio else "")
-            for i, head in enumerate(heads)]
-
-
-@command(calibration=Calibration)
-def plants(calibration: Calibration, json_out: bool = JSON,
+@command(calibration=Calibration, json=True)
+def plants(calibration: Calibration,
            calibrate: bool = typer.Option(False, help="Measure planner difficulty on S1.")
-           ) -> None:
+           ) -> Report:
     """List the built-in plant models (T1-T10 tomato, RT1-RT3, P1-P3 pepper)."""
     from sslnbv.studies.calibration import calibrate_plants, calibration_table
 
     rows = list_plants()
-    report = calibrate_plants(calibration) if calibrate else None
-    if json_out:
-        return output({"plants": rows, **({"calibration": report} if report else {})}, True)
-    print_table("Built-in plants", ("id", "species", "class", "height_m", "triangles"),
-                [(r["id"], r["species"], r["class"], f"{r['height_m']:.3f}",
-                  str(r["triangles"])) for r in rows])
-    if report:
-        console.print(calibration_table(report))
+    if not calibrate:
+        return Report({"plants": rows}, plants_table(rows))
+    report = calibrate_plants(calibration)
+    return Report({"plants": rows, "calibration": report}, plants_table(rows),
+                  calibration_table(report))
 
 
-@command(world=WorldSpec, scan=Scan)
-def scan(world: WorldSpec, scan: Scan, json_out: bool = JSON,
-         out: Path | None = typer.Option(None, help="Write the fused cloud to this PLY.")) -> None:
+@command(world=WorldSpec, scan=Scan, json=True)
+def scan(world: WorldSpec, scan: Scan,
+         out: Path | None = typer.Option(None, help="Write the fused cloud to this PLY.")
+         ) -> Report:
     """Simulate the camera (or drive the --sensor) at candidate views and fuse the clouds."""
     state = scan_views(world.build(), scan, out)
-    output({"points": len(state.accumulated), "ig": [round(g, 6) for g in state.ig],
-            "recon_ratio": [round(x, 6) for x in state.recon_ratio]}, json_out,
-           *_view_lines([f"view {v:3d}: " for v in scan.views], state.ig, state.recon_ratio),
-           f"fused cloud: {len(state.accumulated)} points")
+    return Report(scan_result(state), *scan_lines(state))
 
 
 @command(world=WorldSpec, collect=Collect)
 def collect(world: WorldSpec, collect: Collect,
-            out: Path = typer.Option(..., help="Dataset directory to write.")) -> None:
+            out: Path = typer.Option(..., help="Dataset directory to write.")) -> Report:
     """Write a pre-collected dataset: every candidate view of every plant pose."""
     n = collect_plants(world.build(), collect, out)
-    console.print(f"dataset written to {out} ({n} plant poses)")
+    return Report(n, f"dataset written to {out} ({n} plant poses)")
 
 
-@command(world=WorldSpec, planner=PlannerSpec, config=EvalConfig)
-def evaluate(world: WorldSpec, planner: PlannerSpec, config: EvalConfig, json_out: bool = JSON,
+@command(world=WorldSpec, planner=PlannerSpec, config=EvalConfig, json=True)
+def evaluate(world: WorldSpec, planner: PlannerSpec, config: EvalConfig,
              out: Path = typer.Option(..., help="Result directory."),
              compare: str | None = typer.Option(None, help="Result dirs to plot with it.")
-             ) -> None:
+             ) -> Report:
     """Reconstruction cycles with one planner over the K-fold test sets; a rerun into
     --out runs only the cycles not finished yet."""
     from sslnbv.evaluation.crossval import run_evaluation
@@ -82,156 +70,149 @@ def evaluate(world: WorldSpec, planner: PlannerSpec, config: EvalConfig, json_ou
 
     others = [Path(d) for d in items(compare or "")]
     summary = run_evaluation(world.build(), planner, check_folder(out), config, others)
-    output(summary, json_out, f"{planner.name}: {summary_line(summary)}  ->  {out}")
+    return Report(summary, f"{planner.name}: {summary_line(summary)}  ->  {out}")
 
 
-@command
-def models(json_out: bool = JSON) -> None:
+@command(json=True)
+def models() -> Report:
     """The trained networks shipped with the package; pass a name as --checkpoint."""
     from sslnbv.learning.pretrained import model_card, model_row, pretrained_names
 
     cards = [model_card(n) for n in pretrained_names()]
-    if json_out:
-        return output({"models": cards}, True)
-    print_table("Shipped networks (--checkpoint NAME; --json: every field)",
-                ("name", "label", "updates", "test plants", "AUC"), [model_row(c) for c in cards])
+    return Report({"models": cards}, text_table(
+        "Shipped networks (--checkpoint NAME; --json: every field)",
+        ("name", "label", "updates", "test plants", "AUC"), [model_row(c) for c in cards]))
 
 
 @command(comparison=Comparison, hide=("against",))
 def plot(comparison: Comparison, out: Path = typer.Option(Path("recon_ratio.png")),
          title: str | None = typer.Option(None, help="Figure title."),
          distance: bool = typer.Option(False, help="Also R against the camera's travel.")
-         ) -> None:
+         ) -> Report:
     """Plot several planners' reconstruction curves with CI bands in one figure (Fig. 7)."""
     from sslnbv.evaluation.compare import compare_results, plot_comparison
 
     plot_comparison(compare_results(comparison), comparison.dirs[0], out, title, distance,
                     comparison.column)
-    console.print(f"figure written to {out}")
+    return Report(str(out), f"figure written to {out}")
 
 
 @command(comparison=Comparison)
 def compare(comparison: Comparison,
             out: Path | None = typer.Option(None, help="Also write the table here (.md).")
-            ) -> None:
+            ) -> Report:
     """One table of several planners with paired differences and p-values (t-test)."""
     from sslnbv.evaluation.compare import comparison_table
 
     table = comparison_table(comparison)
     if out is not None:
         out.write_text(table)
-    console.print(table)
+    return Report(table, table)
 
 
-@command(world=WorldSpec, ranking=Ranking)
-def ranking(world: WorldSpec, ranking: Ranking, json_out: bool = JSON,
+@command(world=WorldSpec, ranking=Ranking, json=True)
+def ranking(world: WorldSpec, ranking: Ranking,
             out: Path | None = typer.Option(None, help="Also write ranking.json/.md here.")
-            ) -> None:
+            ) -> Report:
     """How well each planner's scores rank the views against their true new points."""
     from sslnbv.evaluation.ranking import ranking_quality, write_ranking
 
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)  # a folder it cannot write fails first
     result = ranking_quality(world.build(), ranking)
-    output(result, json_out, write_ranking(result, out))
+    return Report(result, write_ranking(result, out))
 
 
 @command(world=WorldSpec, job=TrainSpec, actors=ActorConfig, defaults={"actors": 0},
-         hide=("workers",))
-def train(world: WorldSpec, job: TrainSpec, actors: ActorConfig, json_out: bool = JSON,
+         hide=("workers",), json=True)
+def train(world: WorldSpec, job: TrainSpec, actors: ActorConfig,
           out: Path = typer.Option(..., help="Run directory: checkpoint.pt, metrics.csv.")
-          ) -> None:
+          ) -> Report:
     """Train SSL-NBV online or PC-NBV offline on a fold's training plants."""
-    from sslnbv.learning.train import train_method
+    from sslnbv.learning.train import train_line, train_method
 
-    r = train_method(job, world.build(), out, actors)
-    output(r, json_out, f"{job.method}: {r['iterations']} iterations, {r['annotations']} "
-           f"annotations, checkpoint {r['checkpoint']}")
+    result = train_method(job, world.build(), out, actors)
+    return Report(result, train_line(result))
 
 
-@command
+@command(json=True)
 def average(checkpoints: list[Path] = typer.Argument(..., help="One run's snapshots, oldest "
                                                      "first."),
-            out: Path = typer.Option(..., help="Checkpoint file to write."),
-            json_out: bool = JSON) -> None:
+            out: Path = typer.Option(..., help="Checkpoint file to write.")) -> Report:
     """Average a run's snapshots into one network (SWA); BatchNorm measured again."""
-    from sslnbv.learning.averaging import average_checkpoints
+    from sslnbv.learning.averaging import average_checkpoints, averaged_line
 
-    r = average_checkpoints(list(checkpoints), out)
-    output(r, json_out, f"averaged the networks at iterations "
-           f"{', '.join(str(s['iteration']) for s in r['averaged_from'])}; BatchNorm "
-           f"measured on {r['batchnorm_samples']} samples -> {out}")
+    result = average_checkpoints(list(checkpoints), out)
+    return Report(result, averaged_line(result))
 
 
 @command(experiment=Experiment)
 def experiment(experiment: Experiment,
                out: Path = typer.Option(..., help="Experiment directory; ends in report.md.")
-               ) -> None:
+               ) -> Report:
     """Run a whole experiment of the paper: training, every planner, report.md; a rerun
     into --out resumes from what it holds."""
     from sslnbv.studies.experiment import run_experiment
 
-    console.print(f"report written to {run_experiment(experiment, check_folder(out))}")
+    report = run_experiment(experiment, check_folder(out))
+    return Report(str(report), f"report written to {report}")
 
 
-@command(execution=Execution)
-def sweep(execution: Execution, json_out: bool = JSON,
+@command(execution=Execution, json=True)
+def sweep(execution: Execution,
           spec: Path = typer.Argument(..., help="The grid: a TOML file (docs: scale.md)."),
           out: Path = typer.Option(..., help="Sweep directory; ends in sweep.md, .json.")
-          ) -> None:
+          ) -> Report:
     """Train and evaluate a grid of (scenario, method, label, preset, seed): one table with
     paired tests against the spec's baseline; a rerun into --out resumes."""
     from sslnbv.studies.sweep import read_spec, run_sweep
 
     table = run_sweep(read_spec(spec), check_folder(out), execution)
     rows = json.loads((table.parent / "sweep.json").read_text())
-    output({"table": str(table), "rows": rows}, json_out, table.read_text(),
-           f"table written to {table}")
+    return Report({"table": str(table), "rows": rows}, table.read_text(),
+                  f"table written to {table}")
 
 
 @command(demo=DemoConfig)
 def demo(demo: DemoConfig,
-         out: Path = typer.Option(Path("demo-out"), help="Where the report goes.")) -> None:
+         out: Path = typer.Option(Path("demo-out"), help="Where the report goes.")) -> Report:
     """The shipped SSL-NBV network against the classic planners on unseen tomatoes, online
     fine-tuning on peppers, pictures of a scan: report.md in a few minutes."""
     from sslnbv.studies.demo import run_demo
 
     report = run_demo(check_folder(out), demo)
-    output(None, False, report.read_text(), f"report written to {report}")
+    return Report(str(report), report.read_text(), f"report written to {report}")
 
 
-@command(bench=Bench)
-def bench(bench: Bench, json_out: bool = JSON) -> None:
+@command(bench=Bench, json=True)
+def bench(bench: Bench) -> Report:
     """The speed table: IG prediction per planner, capture, novelty, an iteration, a
     training step, against this machine's GEMM rate (Table 1)."""
     result = run_bench(bench)
-    output(result, json_out, *render_bench(result))
+    return Report(result, *render_bench(result))
 
 
 @command(world=WorldSpec, topics=BagTopics, defaults={"scenario": "rw"})
 def import_bag(world: WorldSpec, topics: BagTopics,
                bag: Path = typer.Argument(..., help="A ROS 1 .bag or a ROS 2 bag folder."),
-               out: Path = typer.Option(..., help="Dataset directory to write.")) -> None:
+               out: Path = typer.Option(..., help="Dataset directory to write.")) -> Report:
     """Import a ROS bag (PointCloud2 or depth + CameraInfo, /tf, /tf_static) as a dataset;
     --scenario's filters are applied (default here: rw) and --views-file is in --frame."""
     scen = world.build()
     matched = bag_to_dataset(bag, out, scen, topics)
     missing = sorted(set(range(scen.n_candidates)) - set(matched))
-    console.print(f"dataset written to {out}: {len(matched)} of {scen.n_candidates} views"
-                  + (f"; no capture for views {missing}" if missing else ""))
+    return Report(matched, f"dataset written to {out}: {len(matched)} of {scen.n_candidates} "
+                  f"views" + (f"; no capture for views {missing}" if missing else ""))
 
 
 @command(world=WorldSpec, planner=PlannerSpec, show=Show, defaults={"name": "random"},
-         hide=("votes", "mirror", "move_cost_per_m"))
-def show(world: WorldSpec, planner: PlannerSpec, show: Show, json_out: bool = JSON,
-         out: Path = typer.Option(..., help="Folder for the PNGs and show.json.")) -> None:
+         hide=("votes", "mirror", "move_cost_per_m"), json=True)
+def show(world: WorldSpec, planner: PlannerSpec, show: Show,
+         out: Path = typer.Option(..., help="Folder for the PNGs and show.json.")) -> Report:
     """Run one reconstruction cycle and draw it: the plant, the candidate views and the
     planner's scores, the cloud after each view, R per view."""
-    from sslnbv.evaluation.show import show_cycle
+    from sslnbv.evaluation.show import show_cycle, show_lines
 
-    r = show_cycle(world.build(), show, planner.name, out,
-                   Path(planner.checkpoint) if planner.checkpoint else None)
-    heads = [f"view {i + 1:2d}: candidate {v:3d}   " for i, v in enumerate(r["views"])]
-    output(r, json_out, *_view_lines(heads, r["ig"], r["recon_ratio"]),
-           f"pictures written to {out}: {', '.join(r['pictures'].values())}, show.json"
-           + (f"; recording {show.rerun}" if show.rerun else ""))
+    result = show_cycle(world.build(), show, planner.name, out,
+                        Path(planner.checkpoint) if planner.checkpoint else None)
+    return Report(result, *show_lines(result, out))

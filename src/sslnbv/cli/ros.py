@@ -6,10 +6,9 @@ from pathlib import Path
 
 import typer
 
-from sslnbv.cli.app import command
+from sslnbv.cli.app import Report, command
 from sslnbv.evaluation.protocol import EvalConfig
 from sslnbv.planners.base import PlannerSpec
-from sslnbv.progress import console
 from sslnbv.ros.params import ArmModel, TrainRequest
 from sslnbv.ros.sim import SimScene, simulated_robot
 from sslnbv.world.scenarios import WorldSpec
@@ -21,9 +20,10 @@ RW = {"scenario": "rw"}
 
 @command(world=WorldSpec, arm=ArmModel, scene=SimScene, defaults=RW)
 def ros_sim(world: WorldSpec, arm: ArmModel, scene: SimScene,
-            ros_args: list[str] | None = ROS_ARGS) -> None:
+            ros_args: list[str] | None = ROS_ARGS) -> Report:
     """A simulated arm with a depth camera as a ROS node (goals in, clouds and TF out)."""
     simulated_robot(world.build(), arm, scene, ros_args)
+    return Report(None)
 
 
 @command(world=WorldSpec, planner=PlannerSpec, config=EvalConfig, request=TrainRequest,
@@ -33,15 +33,14 @@ def ros_node(world: WorldSpec, planner: PlannerSpec, config: EvalConfig, request
              out: Path = typer.Option(..., help="Result (with --train: run) directory."),
              train: bool = typer.Option(False, help="Train SSL-NBV online on the robot "
                                         "instead, from --checkpoint where given."),
-             ros_args: list[str] | None = ROS_ARGS) -> None:
+             ros_args: list[str] | None = ROS_ARGS) -> Report:
     """Reconstruction cycles (or online training) on a robot over ROS; rerun to resume."""
     from sslnbv.ros.node import run_cycles, run_training
 
     if train:
-        result = run_training(world.build(), planner, out, config, request, ros_args)
-        console.print(f"sslnbv on the robot: {result['iterations']} iterations, "
-                      f"checkpoint {result['checkpoint']}")
-        return
+        r = run_training(world.build(), planner, out, config, request, ros_args)
+        return Report(r, f"sslnbv on the robot: {r['iterations']} iterations, checkpoint "
+                      f"{r['checkpoint']}")
     summary = run_cycles(world.build(), planner, out, config, ros_args)
-    console.print(f"{planner.name} on the robot: final R = "
+    return Report(summary, f"{planner.name} on the robot: final R = "
                   f"{summary['final_recon_ratio']:.3f}  ->  {out}")

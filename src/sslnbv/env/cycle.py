@@ -59,6 +59,13 @@ class Observation:
         return self.segment()
 
 
+def view_lines(heads: list[str], ig: list[float], recon_ratio: list[float]) -> list[str]:
+    """A line per view of a cycle for a reader: its head, IG, and R where the cycle
+    measures it (``recon_ratio`` empty: it does not)."""
+    return [f"{head}IG {ig[i]:.4f}" + (f"   R {recon_ratio[i]:.4f}" if recon_ratio else "")
+            for i, head in enumerate(heads)]
+
+
 @dataclass
 class CycleState:
     """What a planner may see after ``step`` views.

@@ -7,7 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sslnbv.env.cycle import CycleState, ReconstructionCycle, organ_weight_table, target_index
+from sslnbv.env.cycle import (
+    CycleState,
+    ReconstructionCycle,
+    organ_weight_table,
+    target_index,
+    view_lines,
+)
 from sslnbv.geometry.cloud import write_ply
 from sslnbv.geometry.metrics import get_label
 from sslnbv.spec import Spec, floats, ints, items, option
@@ -285,6 +291,19 @@ def scan_views(scenario: Scenario, scan: Scan, out: Path | None = None) -> Cycle
     if out is not None:
         write_ply(out, state.accumulated)
     return state
+
+
+def scan_result(state: CycleState) -> dict:
+    """A scan's state as JSON: its points and each view's IG and R (``sslnbv scan``)."""
+    return {"points": len(state.accumulated), "ig": [round(g, 6) for g in state.ig],
+            "recon_ratio": [round(x, 6) for x in state.recon_ratio]}
+
+
+def scan_lines(state: CycleState) -> list[str]:
+    """A scan's state for a reader: a line per view, then the fused cloud's size."""
+    heads = [f"view {v:3d}: " for v in state.history]
+    return [*view_lines(heads, state.ig, state.recon_ratio),
+            f"fused cloud: {len(state.accumulated)} points"]
 
 
 @dataclass(frozen=True)

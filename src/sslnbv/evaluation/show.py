@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from sslnbv.env.cycle import CycleState
+from sslnbv.env.cycle import CycleState, view_lines
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import Episode, plan_episodes, start_episode
 from sslnbv.evaluation.protocol import Show
@@ -170,6 +170,15 @@ def describe(shown: ShownCycle, scenario: Scenario, pictures: dict[str, str],
                              for g in shown.gains],
         "pictures": pictures, "rerun": str(rerun) if rerun else None,
     }
+
+
+def show_lines(result: dict, out_dir: Path) -> list[str]:
+    """A :func:`show_cycle` result for a reader: a line per view, then what was written."""
+    heads = [f"view {i + 1:2d}: candidate {v:3d}   " for i, v in enumerate(result["views"])]
+    rerun = f"; recording {result['rerun']}" if result["rerun"] else ""
+    return [*view_lines(heads, result["ig"], result["recon_ratio"]),
+            f"pictures written to {out_dir}: {', '.join(result['pictures'].values())}, "
+            f"show.json{rerun}"]
 
 
 def _number(x: float) -> float | None:

@@ -135,3 +135,10 @@ def average_checkpoints(paths: list[str | Path], out: str | Path,
     provenance = {**last.get("provenance", {}), "averaged_from": sources}
     save_checkpoint(out, {**last, "model": net.state_dict(), "provenance": provenance})
     return {"checkpoint": str(out), "averaged_from": sources, "batchnorm_samples": samples}
+
+
+def averaged_line(result: dict[str, Any]) -> str:
+    """An :func:`average_checkpoints` result in one line."""
+    return (f"averaged the networks at iterations "
+            f"{', '.join(str(s['iteration']) for s in result['averaged_from'])}; BatchNorm "
+            f"measured on {result['batchnorm_samples']} samples -> {result['checkpoint']}")

@@ -51,7 +51,7 @@ RUN_OUTPUTS = (*RUN_FILES, "checkpoint-*.pt")
 def train_method(o: TrainSpec, scenario: Scenario, out_dir: Path,
                  actors: ActorConfig | None = None) -> dict:
     """Train the run ``o`` describes and return a summary (iterations, annotations,
-    checkpoint, time).
+    checkpoint, time: :func:`train_line` reads it).
 
     ``out_dir`` is held by this process for the run (:class:`~sslnbv.files.RunDirectory`);
     a run already in it is replaced only with ``overwrite`` and continued with ``resume``.
@@ -135,6 +135,12 @@ def train_method(o: TrainSpec, scenario: Scenario, out_dir: Path,
             path = trainer(factory, out_dir, o.seed, init_checkpoint=init, resume=o.resume,
                            progress=progress, provenance=record)
     return _summary(method, scenario, run_fold, o.preset, train_plants, path, t0)
+
+
+def train_line(summary: dict) -> str:
+    """A :func:`train_method` summary in one line."""
+    return (f"{summary['method']}: {summary['iterations']} iterations, "
+            f"{summary['annotations']} annotations, checkpoint {summary['checkpoint']}")
 
 
 def _label_settings(o: TrainSpec) -> dict[str, Any]:

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from sslnbv.files import cache_root
+from sslnbv.progress import text_table
 from sslnbv.world.mesh import ORGANS, PlantMesh, toy_plant, triangle_areas
 
 log = logging.getLogger(__name__)
@@ -296,3 +297,10 @@ def list_plants() -> list[dict]:
                                   4),
         })
     return rows
+
+
+def plants_table(rows: list[dict]) -> Any:
+    """The rows of :func:`list_plants` as a Rich table (``sslnbv plants``)."""
+    return text_table("Built-in plants", ("id", "species", "class", "height_m", "triangles"),
+                      [(r["id"], r["species"], r["class"], f"{r['height_m']:.3f}",
+                        str(r["triangles"])) for r in rows])
