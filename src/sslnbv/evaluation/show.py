@@ -24,7 +24,7 @@ PC-NBV (predicted IG), Voxel-NBV (its gain), the oracles (true values). With
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -90,7 +90,7 @@ def show_cycle(scenario: Scenario, show: Show, planner: str, out_dir: Path,
     plant, seed, rerun = show.plant, show.seed, show.rerun
     if rerun is not None:
         rerun_module()  # fail before any work
-    scenario = _with_views(scenario, show.views)
+    scenario = scenario.with_views(show.views)
     chosen = _planner(planner, checkpoint)
     factory = CycleFactory(scenario, (plant,), units=show.units)
     factory.check_plants()
@@ -103,15 +103,6 @@ def show_cycle(scenario: Scenario, show: Show, planner: str, out_dir: Path,
         result = describe(shown, scenario, pictures, checkpoint, seed, rerun)
         atomic_write_text(Path(out_dir) / "show.json", json.dumps(result, indent=1))
     return result
-
-
-def _with_views(scenario: Scenario, views: int | None) -> Scenario:
-    if views is None:
-        return scenario
-    if not 1 <= views <= scenario.n_candidates:
-        raise ValueError(f"views must be between 1 and {scenario.n_candidates} (the "
-                         f"scenario's candidates), got {views}")
-    return replace(scenario, n_views=views)
 
 
 def _planner(name: str, checkpoint: Path | None) -> Planner:

@@ -158,6 +158,15 @@ class Scenario:
         """This scenario with its candidates read from a file (see :func:`read_views_file`)."""
         return replace(self, custom_views=read_views_file(path))
 
+    def with_views(self, views: int | None) -> Scenario:
+        """This scenario with ``views`` views a cycle (None: its own ``n_views``)."""
+        if views is None:
+            return self
+        if not 1 <= views <= self.n_candidates:
+            raise ValueError(f"views must be between 1 and {self.n_candidates} (the "
+                             f"scenario's candidates), got {views}")
+        return replace(self, n_views=views)
+
 
 def _rw() -> Scenario:
     # Its own plants, RT1-RT3 (older greenhouse tomatoes), so that no RW test plant was
