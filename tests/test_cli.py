@@ -103,6 +103,19 @@ def test_collect_then_evaluate_on_the_dataset(tmp_path):
     assert code == 0 and (tmp_path / "both.png").is_file()
 
 
+def test_evaluate_views_sets_the_cycle_length_and_the_job(tmp_path):
+    args = ("evaluate", "--planner", "random", "--plants", "toy", "--reps", "1", "--workers",
+            "1", "--out", tmp_path)
+    code, out = invoke(*args, "--views", "4", "--json")
+    assert code == 0, out
+    summary = json_of(out)
+    assert summary["views"] == 4 and len(summary["recon_ratio_mean"]) == 4
+    code, out = invoke(*args, "--views", "5")  # another job: not mixed with the first
+    assert code == 2 and "another evaluate job" in out, out
+    code, out = invoke(*args, "--views", "34")
+    assert code == 2 and "--views must be between 1 and 33 (the scenario's" in out, out
+
+
 def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs):
     run = tmp_path / "run"
     code, out = invoke("train", "--method", "sslnbv", "--preset", "tiny", "--plants",

@@ -108,6 +108,7 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
     """Check everything and plan the episodes of :func:`run_evaluation`, running none."""
     planner = PlannerSpec(planner) if isinstance(planner, str) else planner
     check_planner(planner.name)
+    scenario = scenario.with_views(config.views)  # its hash in the job key: views too
     if config.dataset is not None:
         read_dataset_meta(config.dataset)  # fails clearly when it is not a dataset
     sets = fold_sets(scenario, config.folds, config.plants)

@@ -33,6 +33,9 @@ class EvalConfig(Spec):
     """Folds to run, e.g. 1,3 (default: all of the scenario's)."""
     reps: int = option(50, low=1)
     """Cycles per fold."""
+    views: int | None = option(None, low=1)
+    """Views a cycle, the start view included (default: the scenario's n, 10 in S1 and
+    S2, 15 in RW)."""
     plants: tuple[str, ...] | None = option(None, parse=items)
     """Test plants instead of the folds' (ids or mesh files): one fold of these."""
     dataset: Path | None = option(None, record="both")
