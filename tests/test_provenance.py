@@ -39,7 +39,7 @@ def test_a_copy_made_by_git_archive_knows_its_commit(tmp_path):
     import subprocess
     import sys
 
-    from sslnbv.learning.train import COMMIT_STAMP, stamped_commit
+    from sslnbv.files import COMMIT_STAMP, stamped_commit
 
     repo = Path(__file__).resolve().parents[1]
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
@@ -47,7 +47,7 @@ def test_a_copy_made_by_git_archive_knows_its_commit(tmp_path):
     archive = subprocess.run(["git", "archive", "HEAD", "src"], cwd=repo,
                              capture_output=True, check=True).stdout
     subprocess.run(["tar", "-x", "-C", str(tmp_path)], input=archive, check=True)
-    code = "from sslnbv.learning.train import git_commit; print(git_commit())"
+    code = "from sslnbv.files import git_commit; print(git_commit())"
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                          text=True, check=True, env={"PYTHONPATH": str(tmp_path / "src")})
     assert out.stdout.strip() == head

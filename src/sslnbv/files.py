@@ -1,5 +1,5 @@
-"""Files the commands own: the cache root, the error log, and run directories held by
-one process at a time (any layer may use this module)."""
+"""Files the commands own: the cache root, the error log, the code's commit, and run
+directories held by one process at a time (any layer may use this module)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import errno
 import fcntl
 import json
 import os
+import re
 import shutil
 import time
 import traceback
@@ -35,6 +36,30 @@ def cache_root() -> Path:
 def error_log_path() -> Path:
     """Where the commands write the traceback of an error they report in one line."""
     return cache_root() / "logs" / "last-error.log"
+
+
+def git_commit() -> str | None:
+    """The commit of the code this package runs from: its git checkout's HEAD, else the
+    one ``git archive`` stamped into the package (a copy of ``src`` outside git)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).parent, timeout=5, check=True)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return stamped_commit(Path(__file__).resolve().parent / COMMIT_STAMP)
+
+
+COMMIT_STAMP = "COMMIT"
+"""File of the package that ``git archive`` fills with the commit (``export-subst`` in
+``.gitattributes``); in a checkout it holds the unexpanded placeholder."""
+
+
+def stamped_commit(path: Path) -> str | None:
+    """The commit in a stamp file, or None where it is missing or unexpanded."""
+    text = path.read_text().strip() if path.is_file() else ""
+    return text if re.fullmatch(r"[0-9a-f]{40}", text) else None
 
 
 def check_folder(path: Path, option: str = "--out") -> Path:

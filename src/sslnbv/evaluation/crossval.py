@@ -20,7 +20,7 @@ from sslnbv.evaluation.harness import (
 )
 from sslnbv.evaluation.journal import JOURNAL_NAME, Journal
 from sslnbv.evaluation.protocol import EvalConfig
-from sslnbv.files import RunDirectory
+from sslnbv.files import RunDirectory, git_commit
 from sslnbv.learning.checkpoint import checkpoint_meta
 from sslnbv.planners.base import PlannerSpec, check_planner
 from sslnbv.spec import build_specs, recorded
@@ -177,8 +177,6 @@ def _job_key(scenario: Scenario, planner: PlannerSpec, config: EvalConfig,
     """What fixes the records of every fold of a job (the fields recorded as ``key``):
     a rerun that differs in any of it starts afresh."""
     world = hashlib.sha256(repr(scenario).encode()).hexdigest()
-    from sslnbv.learning.train import git_commit
-
     return {"scenario": world, "code": git_commit(), "planner": planner.name,
             **recorded(planner, "key"),
             **recorded(config, "key"), "label": label}

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import re
 import time
 import uuid
 from collections.abc import Callable, Sequence
@@ -14,7 +13,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from sslnbv.env.factory import CycleFactory
-from sslnbv.files import RunDirectory
+from sslnbv.files import RunDirectory, git_commit
 from sslnbv.learning.actors import ActorConfig, train_actors
 from sslnbv.learning.checkpoint import (
     CHECKPOINT_NAME,
@@ -288,30 +287,6 @@ def _text(value: object) -> str:
     if isinstance(value, list):
         return ",".join(map(str, value)) or "none"
     return repr(value)
-
-
-def git_commit() -> str | None:
-    """The commit of the code this package runs from: its git checkout's HEAD, else the
-    one ``git archive`` stamped into the package (a copy of ``src`` outside git)."""
-    import subprocess
-
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             cwd=Path(__file__).parent, timeout=5, check=True)
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return stamped_commit(Path(__file__).resolve().parents[1] / COMMIT_STAMP)
-
-
-COMMIT_STAMP = "COMMIT"
-"""File of the package that ``git archive`` fills with the commit (``export-subst`` in
-``.gitattributes``); in a checkout it holds the unexpanded placeholder."""
-
-
-def stamped_commit(path: Path) -> str | None:
-    """The commit in a stamp file, or None where it is missing or unexpanded."""
-    text = path.read_text().strip() if path.is_file() else ""
-    return text if re.fullmatch(r"[0-9a-f]{40}", text) else None
 
 
 def prepare_run_dir(out_dir: Path, resume: bool, overwrite: bool, n_candidates: int) -> None:
