@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -116,8 +117,12 @@ class Scenario:
 
     def candidates(self) -> tuple[Pose, ...]:
         """The candidate set C, in the index convention of this module."""
-        if self.custom_views:
-            return self.custom_views
+        return self.custom_views or self._cylinder_views
+
+    @cached_property
+    def _cylinder_views(self) -> tuple[Pose, ...]:
+        """The views on the cylinder, computed once per scenario (a cycle, a planner and
+        every check ask for them; ``replace`` makes a new scenario)."""
         ax, ay = self.axis_xy_m
         rise = self.radius_m * np.tan(np.radians(self.pitches_deg))
         poses = []
