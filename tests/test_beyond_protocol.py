@@ -247,6 +247,7 @@ def test_a_network_for_99_views_trains_and_plans(tmp_path):
 
 
 # -- the command line --------------------------------------------------------------------------
+@pytest.mark.slow  # two evaluations of S1 with the oracle, then plots and tables of them
 def test_evaluate_with_move_cost_stopping_and_organ_weights(tmp_path):
     args = ("--plants", "toy", "--reps", "2", "--workers", "1")
     code, out = invoke("evaluate", "--planner", "ig-oracle", *args, "--out", tmp_path / "a",
@@ -306,6 +307,7 @@ def test_choose_needs_no_cycle_travel_without_a_move_cost():
     assert planner.choose(state, np.array([5.0, 1.0, 2.0])) == 2
 
 
+@pytest.mark.slow  # trains on S1-99 and evaluates it
 def test_train_and_evaluate_a_99_view_network_from_the_command_line(tmp_path):
     code, out = invoke("train", "--scenario", "s1-99", "--preset", "tiny", "--plants", "toy",
                        "--iterations", "2", "--out", tmp_path / "run", "--json")

@@ -93,10 +93,10 @@ def test_collect_then_evaluate_on_the_dataset(tmp_path):
     assert (data / "views.json").is_file() and len(list(data.glob("toy/*/view_*.ply"))) == 33
     res = tmp_path / "res"
     code, out = invoke("evaluate", "--planner", "random", "--plants", "toy", "--reps", "2",
-                       "--dataset", data, "--out", res, "--json")
+                       "--views", "4", "--dataset", data, "--out", res, "--json")
     assert code == 0, out
     summary = json_of(out)
-    assert summary["repetitions"] == 2 and len(summary["recon_ratio_mean"]) == 10
+    assert summary["repetitions"] == 2 and len(summary["recon_ratio_mean"]) == 4
     for name in ("summary.json", "runs.csv", "recon_ratio.png"):
         assert (res / name).is_file()
     code, _ = invoke("plot", res, res, "--out", tmp_path / "both.png")
@@ -116,15 +116,13 @@ def test_evaluate_views_sets_the_cycle_length_and_the_job(tmp_path):
     assert code == 2 and "--views must be between 1 and 33 (the scenario's" in out, out
 
 
-def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs):
-    run = tmp_path / "run"
-    code, out = invoke("train", "--method", "sslnbv", "--preset", "tiny", "--plants",
-                       toy_objs[1], "--out", run, "--json")  # evaluated on the other plant
-    assert code == 0, out
-    assert json_of(out)["annotations"] == 24
-    assert (run / "checkpoint.pt").is_file() and (run / "metrics.csv").is_file()
-    code, out = invoke("evaluate", "--planner", "sslnbv", "--checkpoint", run / "checkpoint.pt",
-                       "--plants", toy_objs[0], "--reps", "2", "--out", tmp_path / "e", "--json")
+def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs, tiny_run):
+    """The session's tiny run (``train``, conftest; its --json: test_robot) evaluated on a
+    plant it never saw."""
+    assert (tiny_run / "checkpoint.pt").is_file() and (tiny_run / "metrics.csv").is_file()
+    code, out = invoke("evaluate", "--planner", "sslnbv", "--checkpoint",
+                       tiny_run / "checkpoint.pt", "--plants", toy_objs[0], "--reps", "2",
+                       "--views", "4", "--out", tmp_path / "e", "--json")
     assert code == 0, out
     assert json_of(out)["planner"] == "sslnbv"
 

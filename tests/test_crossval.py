@@ -63,27 +63,37 @@ def test_a_rerun_runs_only_the_cycles_not_kept(tmp_path, world):
     run_evaluation(world, "random", tmp_path, config, progress=lambda: ran.append(1))
     assert len(ran) == 2  # the torn record and the missing one
     assert _cycles(tmp_path / "runs.csv") == _cycles_text(first)
+    with pytest.raises(FileExistsError, match="another evaluate job"):  # another job
+        evaluate_planner(world, "random", tmp_path, plants=("toy",), reps=4, seed=4,
+                         workers=1)
+
+
+@pytest.mark.slow  # a dozen evaluations, one per protocol and its rerun
+def test_another_protocol_runs_afresh_and_the_same_one_again_runs_nothing(tmp_path, world):
+    evaluate_planner(world, "random", tmp_path, plants=("toy",), reps=4, seed=3, workers=1)
+    ran = []
     other = {"plants": ("toy",), "reps": 4, "seed": 4, "workers": 1}  # another job: afresh,
     with pytest.raises(FileExistsError, match="another evaluate job"):  # with overwrite
         evaluate_planner(world, "random", tmp_path, **other)
     evaluate_planner(world, "random", tmp_path, progress=lambda: ran.append(1),
                      overwrite=True, **other)
-    assert len(ran) == 6
+    assert len(ran) == 4
     for protocol in ({"move_cost_per_m": 0.5}, {"stop_gain_ratio": 0.5},
                      {"distance_budget_m": 1.0}, {"organ_weights": {"fruit": 5.0}}):
         changed = {**other, **protocol}  # another protocol: afresh
         evaluate_planner(world, "random", tmp_path, progress=lambda: ran.append(1),
                          overwrite=True, **changed)
-        assert len(ran) == 10, protocol
+        assert len(ran) == 8, protocol
         evaluate_planner(world, "random", tmp_path, progress=lambda: ran.append(1),
                          **changed)
-        assert len(ran) == 10, protocol  # the same protocol again: nothing to run
-        del ran[6:]
+        assert len(ran) == 8, protocol  # the same protocol again: nothing to run
+        del ran[4:]
     evaluate_planner(world, "random", tmp_path, progress=lambda: ran.append(1),
                      redo=True, **changed)
-    assert len(ran) == 10  # redo: the kept cycles are discarded
+    assert len(ran) == 8  # redo: the kept cycles are discarded
 
 
+@pytest.mark.slow  # seven evaluations of two folds
 def test_a_rerun_with_more_folds_runs_only_the_new_fold(tmp_path, world, toy_objs):
     """Adding a fold (``experiment --folds``) keeps the cycles of the folds done, and
     the merged results equal a run of all the folds from scratch."""
@@ -101,10 +111,11 @@ def test_a_rerun_with_more_folds_runs_only_the_new_fold(tmp_path, world, toy_obj
     assert len(ran) == 4  # another job: every fold afresh
 
 
+@pytest.mark.slow  # two evaluations with Voxel-NBV (a torn record's rerun stays in make check)
 def test_a_resumed_run_keeps_what_a_record_holds(tmp_path, world):
     """records.jsonl keeps distance, best gain and organ ratios: a rerun that reads every
     cycle back writes the runs.csv of the run that ran them (timing aside)."""
-    options = {"plants": ("toy",), "reps": 3, "seed": 5, "workers": 1,
+    options = {"plants": ("toy",), "reps": 2, "seed": 5, "workers": 1,
                "move_cost_per_m": 0.2, "stop_gain_ratio": 0.3}
     evaluate_planner(world, "voxel", tmp_path, **options)
     first = (tmp_path / "runs.csv").read_text()

@@ -52,7 +52,7 @@ def assert_highest_first(cycles: list[list[int]]) -> None:
 def test_a_planner_registered_outside_the_package_runs_through_evaluate(tmp_path):
     register_planner("test-highest-first")(HighestFirst)
     code, out = invoke("evaluate", "--planner", "test-highest-first", "--plants", "toy",
-                       "--reps", "2", "--out", tmp_path, "--json")
+                       "--reps", "2", "--views", "4", "--out", tmp_path, "--json")
     assert code == 0, out
     assert json_of(out)["planner"] == "test-highest-first"
     assert_highest_first(views_by_cycle(tmp_path))
@@ -75,7 +75,7 @@ def test_another_packages_entry_point_adds_a_planner(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     assert "test-ext-highest" in planner_names()
     code, out = invoke("evaluate", "--planner", "test-ext-highest", "--plants", "toy",
-                       "--reps", "2", "--out", tmp_path / "e", "--json")
+                       "--reps", "2", "--views", "4", "--out", tmp_path / "e", "--json")
     assert code == 0, out
     assert_highest_first(views_by_cycle(tmp_path / "e"))
 
@@ -92,7 +92,8 @@ def test_a_label_registered_outside_the_package_is_measured_by_evaluate(tmp_path
 
     try:
         code, out = invoke("evaluate", "--planner", "ig-oracle", "--label", "test_new_points",
-                           "--plants", "toy", "--reps", "2", "--out", tmp_path, "--json")
+                           "--plants", "toy", "--reps", "1", "--views", "4", "--out", tmp_path,
+                           "--json")
     finally:
         del LABELS["test_new_points"]
     assert code == 0, out

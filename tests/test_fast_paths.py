@@ -118,6 +118,7 @@ def test_overlap_without_greedy_choices_is_the_sequential_run(tmp_path):
         assert torch.equal(ovl_model[k], seq_model[k]), k
 
 
+@pytest.mark.slow  # eight training runs: a learning curve over three seeds
 def test_overlapped_run_is_deterministic_and_learns_like_the_sequential_one(tmp_path):
     """Same seed, same overlapped run; and paired over seeds (the paper's epsilon, so the
     stale actor does change some choices) its learning curve stays the sequential one's:
@@ -137,6 +138,7 @@ def test_overlapped_run_is_deterministic_and_learns_like_the_sequential_one(tmp_
     assert np.mean(ovl_mean) <= 1.3 * np.mean(seq_mean)
 
 
+@pytest.mark.slow  # the script in its own process, which imports torch
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the fallback without CUDA")
 def test_gpu_check_without_cuda_says_so_and_writes_nothing(tmp_path):
     import subprocess

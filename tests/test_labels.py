@@ -99,6 +99,7 @@ def test_trainer_refuses_cycles_of_another_label(tmp_path):
                      lambda rng: FakeCycle(rng, "count"), tmp_path, 0)
 
 
+@pytest.mark.slow  # trains, evaluates on S1, fine-tunes
 def test_a_checkpoints_label_is_used_by_its_planner_and_its_fine_tuning(tmp_path, toy_objs):
     import csv
 

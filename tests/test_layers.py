@@ -5,6 +5,7 @@ longer circle."""
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import sslnbv
@@ -40,6 +41,7 @@ def imported_modules(path: Path, modules: set[str]) -> set[str]:
     return found
 
 
+@functools.cache  # both checks read the same package: parse it once
 def import_graph() -> dict[str, set[str]]:
     paths = {module_name(p): p for p in PACKAGE.rglob("*.py")}
     return {m: imported_modules(p, set(paths)) - {m} for m, p in paths.items()}

@@ -166,7 +166,7 @@ def test_a_cycle_needs_two_views(tmp_path):
                      device=CPU)
 
 
-@pytest.mark.parametrize("hindsight", [False, True])
+@pytest.mark.parametrize("hindsight", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_resume_is_exact_on_the_real_environment(make_cycle, tmp_path, hindsight):
     """The toy plant in small S1: a break at 4 (mid-cycle) and a resume to 8 == 8 straight,
     with hindsight labels too (the resumed cycle relabels the samples stored before)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,14 +27,11 @@ def _cache_env(cache_dir: str, monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @pytest.fixture(scope="module")
-def plants(cache_dir: str) -> dict:
-    """A few built-in plants, one pass of building (the rest of the file reuses them)."""
-    mp = pytest.MonkeyPatch()
-    mp.setenv("SSLNBV_CACHE", cache_dir)
-    try:
-        return {pid: load_plant(pid) for pid in ("T1", "T2", "T6", "T7", "P1")}
-    finally:
-        mp.undo()
+def plants() -> dict:
+    """A few built-in plants from the shared plant cache, built into it where it lacks
+    them (the rest of the file reuses them; ``test_cache_hit_is_identical_and_fast``
+    checks a cached plant against a fresh build)."""
+    return {pid: load_plant(pid) for pid in ("T1", "T2", "T6", "T7", "P1")}
 
 
 def _leaf_area(mesh) -> float:
@@ -120,9 +118,10 @@ def test_leaves_follow_the_mask(plants: dict) -> None:
         assert masked == pytest.approx(_leaf_area(mesh), rel=1e-3)
 
 
-def test_cache_hit_is_identical_and_fast(plants: dict) -> None:
+def test_cache_hit_is_identical_and_fast(plants: dict, cache_dir: str) -> None:
+    assert not list(Path(cache_dir).rglob("T1-*"))  # this file's own cache: T1 not in it
     t0 = time.perf_counter()
-    fresh = build_plant("T1", use_cache=False)
+    fresh = build_plant("T1")  # built, and stored in the cache
     t_build = time.perf_counter() - t0
     t0 = time.perf_counter()
     cached = load_plant("T1")

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from sslnbv.learning.checkpoint import load_checkpoint
 from test_cli import invoke
 
 
+@pytest.mark.slow  # trains twice, evaluates on S1 four times
 def test_a_checkpoint_refuses_its_training_plants(tmp_path, toy_objs):
     seen, unseen = toy_objs
     run, tuned = tmp_path / "run", tmp_path / "tuned"

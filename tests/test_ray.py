@@ -13,8 +13,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-import ray
-import ray.cloudpickle
 import torch
 
 from conftest import SMALL_CAMERA
@@ -30,7 +28,11 @@ pytestmark = pytest.mark.slow  # starts Ray / ROS, trains or runs a study: make 
 
 @pytest.fixture(scope="module")
 def ray_instance():
-    """One small local Ray instance for every test here (start-up costs seconds)."""
+    """One small local Ray instance for every test here (start-up costs seconds). Ray is
+    imported here, not at the top: make check collects this file but runs none of it."""
+    import ray
+    import ray.cloudpickle
+
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers lack tests/
     ray.init(num_cpus=2, object_store_memory=200 * 1024**2, include_dashboard=False,
              log_to_driver=False, configure_logging=False)
@@ -98,7 +100,7 @@ def test_one_ray_actor_trains_the_sequential_network(ray_instance, tmp_path):
     from sslnbv.learning.online import train_sslnbv
     from test_learning_fakes import fake_factory
 
-    ray.cloudpickle.register_pickle_by_value(test_learning_fakes)  # the actors' plants
+    ray_instance.cloudpickle.register_pickle_by_value(test_learning_fakes)  # actors' plants
     cfg, cpu = ssl_config("tiny", iterations=12), torch.device("cpu")
     seq = train_sslnbv(cfg, fake_factory, tmp_path / "seq", rng_seed=1, device=cpu)
     one = train_actors(cfg, ActorConfig(1, execution=Execution("ray")), fake_factory,

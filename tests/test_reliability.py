@@ -57,6 +57,7 @@ def test_7_overwrite_removes_the_old_runs_snapshots(run_copy):
 
 
 # -- 2. evaluate refuses another job's results, replaces them only with overwrite -------------
+@pytest.mark.slow  # four evaluations of S1 (the refusal alone: test_cli, test_crossval)
 def test_2_evaluate_refuses_to_mix_another_jobs_results(tmp_path, small_s1):
     out = tmp_path / "E"
     code, text = invoke(*EVAL, "--planner", "random", "--reps", "2", "--out", out)
@@ -168,6 +169,7 @@ def _damage_second_line(journal):
     journal.write_text("\n".join(lines) + "\n")
 
 
+@pytest.mark.slow  # three evaluations of S1 (a torn record alone: test_crossval)
 def test_10_a_damaged_journal_is_named_and_its_cycles_run_again(tmp_path, caplog):
     out = tmp_path / "E"
     args = (*EVAL, "--planner", "random", "--reps", "2", "--out", out)

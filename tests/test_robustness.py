@@ -37,11 +37,13 @@ def test_train_refuses_a_run_dir_unless_resume_or_overwrite(run_copy):
 
 
 # -- 3. a plant that yields no points is an error before the run --------------------------
-@pytest.mark.parametrize("command", [
+@pytest.mark.parametrize("command", [  # one check of every candidate view, each command
     ("scan", "--views", "0,11", "--plant"),
-    ("evaluate", "--planner", "random", "--reps", "1", "--out", "{tmp}/e", "--plants"),
+    pytest.param(("evaluate", "--planner", "random", "--reps", "1", "--out", "{tmp}/e",
+                  "--plants"), marks=pytest.mark.slow),
     ("train", "--preset", "tiny", "--out", "{tmp}/t", "--plants"),
-    ("collect", "--poses", "1", "--out", "{tmp}/c", "--plants"),
+    pytest.param(("collect", "--poses", "1", "--out", "{tmp}/c", "--plants"),
+                 marks=pytest.mark.slow),
 ])
 def test_a_metre_mesh_read_as_mm_is_an_error_with_both_sizes(command, metre_obj, tmp_path):
     args = [a.format(tmp=tmp_path) for a in command]

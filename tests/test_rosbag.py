@@ -126,7 +126,8 @@ def r_curve(source, n_views: int) -> tuple[list[float], list[float]]:
     return state.recon_ratio, state.ig
 
 
-@pytest.mark.parametrize("ros1", (True, False), ids=("ros1", "ros2"))
+@pytest.mark.parametrize("ros1", (True, pytest.param(False, marks=pytest.mark.slow)),
+                         ids=("ros1", "ros2"))  # the ROS 2 bag: the same replay again
 def test_a_bag_replays_with_the_simulators_r(tmp_path, toy, rw_small, ros1):
     placement = rw_small.placements()[1]
     bag = tmp_path / ("run.bag" if ros1 else "run")

@@ -159,6 +159,7 @@ def test_train_online_from_a_segmenter_loaded_from_a_file(tmp_path):
         assert new > 1 and new == pytest.approx(round(new), abs=1e-6), row
 
 
+@pytest.mark.slow  # three evaluations of S1, compared
 def test_evaluate_reports_the_target_organs_curve_and_compare_tests_it(tmp_path):
     args = ("--plants", "toy", "--reps", "2", "--workers", "1", "--target", "stem", "--json")
     for planner in ("random", "ig-oracle"):

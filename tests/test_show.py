@@ -38,6 +38,7 @@ def check_cycle(result: dict, n_views: int) -> None:
     assert result["ig"][0] == 1.0 and all(0 <= g <= 1 for g in result["ig"])
 
 
+@pytest.mark.slow  # a second cycle drawn (the learned planner's, below, stays in make check)
 def test_show_random_draws_every_picture(tmp_path):
     result = show(tmp_path, "toy", "--planner", "random", "--views", "5", "--seed", "3")
     check_cycle(result, 5)
@@ -46,14 +47,10 @@ def test_show_random_draws_every_picture(tmp_path):
     assert result["pose"]["label"] and result["points"] == sorted(result["points"])
 
 
-def test_show_sslnbv_colours_candidates_by_the_ig_it_chose_from(tmp_path, toy_objs):
-    run = tmp_path / "run"
-    code, out = invoke("train", "--method", "sslnbv", "--preset", "tiny", "--plants",
-                       ",".join(toy_objs), "--out", run)
-    assert code == 0, out
+def test_show_sslnbv_colours_candidates_by_the_ig_it_chose_from(tmp_path, toy_objs, tiny_run):
     result = show(tmp_path, toy_objs[0], "--planner", "sslnbv", "--checkpoint",
-                  run / "checkpoint.pt", "--views", "4", "--seed", "1")
-    check_cycle(result, 4)
+                  tiny_run / "checkpoint.pt", "--views", "3", "--seed", "1")
+    check_cycle(result, 3)
     assert "gains" in result["pictures"]
     views = result["views"]
     for k, scores in enumerate(result["predicted_ig_all"]):

@@ -108,15 +108,17 @@ def test_paired_comparison_known_answer():
         paired_comparison(base, base[:2])
 
 
-def test_compare_command_pairs_two_evaluations(tmp_path):
+def test_compare_command_pairs_two_evaluations(tmp_path, small_s1):
+    from dataclasses import replace
+
+    from sslnbv.evaluation.crossval import evaluate_planner
     from test_cli import invoke
 
+    world = replace(small_s1, n_views=4)  # the command reads results: small ones will do
     dirs = []
     for planner in ("oracle", "random"):
         d = tmp_path / planner
-        code, out = invoke("evaluate", "--planner", planner, "--plants", "toy", "--reps", "3",
-                           "--workers", "1", "--out", d)
-        assert code == 0, out
+        evaluate_planner(world, planner, d, plants=("toy",), reps=3, workers=1)
         dirs.append(d)
     code, out = invoke("compare", *dirs, "--out", tmp_path / "t.md")
     assert code == 0, out
@@ -129,8 +131,7 @@ def test_compare_command_pairs_two_evaluations(tmp_path):
     code, out = invoke("compare", *dirs, "--names", "a,b,c")
     assert code == 2 and "3 names for 2 directories" in out
     other = tmp_path / "other"
-    code, out = invoke("evaluate", "--planner", "random", "--plants", "toy", "--reps", "2",
-                       "--workers", "1", "--out", other)
+    evaluate_planner(world, "random", other, plants=("toy",), reps=2, workers=1)
     code, out = invoke("compare", dirs[0], other)
     assert code == 2 and "other cycles" in out
     code, out = invoke("compare", *dirs, "--folds", "2")

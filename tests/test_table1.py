@@ -12,6 +12,8 @@ from sslnbv.planners.voxel import OccupancyGrid
 from sslnbv.studies.table1 import table1_markdown, time_table1
 from sslnbv.world.scenarios import get_scenario
 
+pytestmark = pytest.mark.slow  # times decisions of a study (Table 1), sleeps included
+
 SLOW_S = 0.6
 """Added to every map integration: far above the rest of a tiny decision."""
 
