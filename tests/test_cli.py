@@ -51,6 +51,7 @@ def test_scan_gives_ig_and_rising_ratio(tmp_path):
     (("scan", "--plant", "T99", "--views", "0"), "unknown plant"),
     (("scan", "--plant", "toy", "--views", "0", "--pose", "1,2"), "--pose"),
     (("scan", "--plant", "{tmp}/missing/plant.obj", "--views", "0"), "plant.obj"),
+    (("scan", "--plant", "toy", "--views", "0", "--out", "{tmp}"), "is a folder; give a PLY"),
     (("evaluate", "--planner", "nope", "--out", "{tmp}/x"), "unknown planner"),
     (("evaluate", "--planner", "sslnbv", "--plants", "toy", "--reps", "1", "--out", "{tmp}/x",
       "--checkpoint", "{tmp}/missing.pt"), "checkpoint"),
@@ -92,25 +93,36 @@ def test_collect_then_evaluate_on_the_dataset(tmp_path):
     assert (data / "views.json").is_file() and len(list(data.glob("toy/*/view_*.ply"))) == 33
     res = tmp_path / "res"
     code, out = invoke("evaluate", "--planner", "random", "--plants", "toy", "--reps", "2",
-                       "--dataset", data, "--out", res, "--json")
+                       "--views", "4", "--dataset", data, "--out", res, "--json")
     assert code == 0, out
     summary = json_of(out)
-    assert summary["repetitions"] == 2 and len(summary["recon_ratio_mean"]) == 10
+    assert summary["repetitions"] == 2 and len(summary["recon_ratio_mean"]) == 4
     for name in ("summary.json", "runs.csv", "recon_ratio.png"):
         assert (res / name).is_file()
     code, _ = invoke("plot", res, res, "--out", tmp_path / "both.png")
     assert code == 0 and (tmp_path / "both.png").is_file()
 
 
-def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs):
-    run = tmp_path / "run"
-    code, out = invoke("train", "--method", "sslnbv", "--preset", "tiny", "--plants",
-                       toy_objs[1], "--out", run, "--json")  # evaluated on the other plant
+def test_evaluate_views_sets_the_cycle_length_and_the_job(tmp_path):
+    args = ("evaluate", "--planner", "random", "--plants", "toy", "--reps", "1", "--workers",
+            "1", "--out", tmp_path)
+    code, out = invoke(*args, "--views", "4", "--json")
     assert code == 0, out
-    assert json_of(out)["annotations"] == 24
-    assert (run / "checkpoint.pt").is_file() and (run / "metrics.csv").is_file()
-    code, out = invoke("evaluate", "--planner", "sslnbv", "--checkpoint", run / "checkpoint.pt",
-                       "--plants", toy_objs[0], "--reps", "2", "--out", tmp_path / "e", "--json")
+    summary = json_of(out)
+    assert summary["views"] == 4 and len(summary["recon_ratio_mean"]) == 4
+    code, out = invoke(*args, "--views", "5")  # another job: not mixed with the first
+    assert code == 2 and "another evaluate job" in out, out
+    code, out = invoke(*args, "--views", "34")
+    assert code == 2 and "--views must be between 1 and 33 (the scenario's" in out, out
+
+
+def test_train_tiny_then_evaluate_the_checkpoint(tmp_path, toy_objs, tiny_run):
+    """The session's tiny run (``train``, conftest; its --json: test_robot) evaluated on a
+    plant it never saw."""
+    assert (tiny_run / "checkpoint.pt").is_file() and (tiny_run / "metrics.csv").is_file()
+    code, out = invoke("evaluate", "--planner", "sslnbv", "--checkpoint",
+                       tiny_run / "checkpoint.pt", "--plants", toy_objs[0], "--reps", "2",
+                       "--views", "4", "--out", tmp_path / "e", "--json")
     assert code == 0, out
     assert json_of(out)["planner"] == "sslnbv"
 
@@ -186,13 +198,14 @@ def test_experiment_tiny_writes_a_report(tmp_path, toy_objs):
 
 @pytest.mark.slow
 def test_experiment_rw_tiny_collects_fine_tunes_and_replays(tmp_path, toy_objs):
+    from sslnbv.learning.config import TrainSpec
     from sslnbv.learning.train import train_method
     from sslnbv.studies.experiment import Experiment, run_experiment
 
     s1 = replace(get_scenario("s1"), camera=CameraIntrinsics(160, 120),
                  plants=tuple(toy_objs), folds=((toy_objs[0],),))
-    init = {m: Path(train_method(m, s1, tmp_path / m, preset="tiny", samples=8)["checkpoint"])
-            for m in ("sslnbv", "pcnbv")}
+    init = {m: Path(train_method(TrainSpec(m, preset="tiny", samples=8), s1, tmp_path / m)[
+        "checkpoint"]) for m in ("sslnbv", "pcnbv")}
     world = replace(get_scenario("rw"), camera=CameraIntrinsics(160, 120),
                     plants=tuple(toy_objs), folds=((toy_objs[1],), (toy_objs[0],)))
     with pytest.raises(ValueError, match="rw has folds 1-2"):

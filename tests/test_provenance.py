@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from sslnbv.learning.checkpoint import load_checkpoint
 from test_cli import invoke
 
 
+@pytest.mark.slow  # trains twice, evaluates on S1 four times
 def test_a_checkpoint_refuses_its_training_plants(tmp_path, toy_objs):
     seen, unseen = toy_objs
     run, tuned = tmp_path / "run", tmp_path / "tuned"
@@ -39,7 +42,7 @@ def test_a_copy_made_by_git_archive_knows_its_commit(tmp_path):
     import subprocess
     import sys
 
-    from sslnbv.learning.train import COMMIT_STAMP, stamped_commit
+    from sslnbv.files import COMMIT_STAMP, stamped_commit
 
     repo = Path(__file__).resolve().parents[1]
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
@@ -47,7 +50,7 @@ def test_a_copy_made_by_git_archive_knows_its_commit(tmp_path):
     archive = subprocess.run(["git", "archive", "HEAD", "src"], cwd=repo,
                              capture_output=True, check=True).stdout
     subprocess.run(["tar", "-x", "-C", str(tmp_path)], input=archive, check=True)
-    code = "from sslnbv.learning.train import git_commit; print(git_commit())"
+    code = "from sslnbv.files import git_commit; print(git_commit())"
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                          text=True, check=True, env={"PYTHONPATH": str(tmp_path / "src")})
     assert out.stdout.strip() == head

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from sslnbv.env.cycle import CycleState, ReconstructionCycle, organ_weight_table, target_index
+from sslnbv.env.cycle import (
+    CycleState,
+    ReconstructionCycle,
+    organ_weight_table,
+    target_index,
+    view_lines,
+)
+from sslnbv.geometry.cloud import write_ply
 from sslnbv.geometry.metrics import get_label
 from sslnbv.spec import Spec, floats, ints, items, option
 from sslnbv.world.ground_truth import ground_truth_cloud, ground_truth_organs
@@ -270,8 +277,11 @@ class Scan(Spec):
             raise ValueError("views needs at least one view index")
 
 
-def scan_views(scenario: Scenario, scan: Scan) -> CycleState:
-    """The cycle of ``scan`` in ``scenario``; its state after the last view."""
+def scan_views(scenario: Scenario, scan: Scan, out: Path | None = None) -> CycleState:
+    """The cycle of ``scan`` in ``scenario``; its state after the last view (its fused
+    cloud also written to the PLY file ``out`` where given)."""
+    if out is not None and Path(out).is_dir():
+        raise IsADirectoryError(f"out {out} is a folder; give a PLY file name")
     bad = [v for v in scan.views if not 0 <= v < scenario.n_candidates]
     if bad:
         raise ValueError(f"views {','.join(map(str, bad))} out of range: the scenario has "
@@ -285,7 +295,22 @@ def scan_views(scenario: Scenario, scan: Scan) -> CycleState:
     state = cycle.reset(scan.views[0])
     for v in scan.views[1:]:
         state = cycle.step(v)
+    if out is not None:
+        write_ply(out, state.accumulated)
     return state
+
+
+def scan_result(state: CycleState) -> dict:
+    """A scan's state as JSON: its points and each view's IG and R (``sslnbv scan``)."""
+    return {"points": len(state.accumulated), "ig": [round(g, 6) for g in state.ig],
+            "recon_ratio": [round(x, 6) for x in state.recon_ratio]}
+
+
+def scan_lines(state: CycleState) -> list[str]:
+    """A scan's state for a reader: a line per view, then the fused cloud's size."""
+    heads = [f"view {v:3d}: " for v in state.history]
+    return [*view_lines(heads, state.ig, state.recon_ratio),
+            f"fused cloud: {len(state.accumulated)} points"]
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import time
@@ -21,7 +20,7 @@ from sslnbv.evaluation.harness import (
 )
 from sslnbv.evaluation.journal import JOURNAL_NAME, Journal
 from sslnbv.evaluation.protocol import EvalConfig
-from sslnbv.files import RunDirectory
+from sslnbv.files import RunDirectory, git_commit
 from sslnbv.learning.checkpoint import CheckpointMeta, checkpoint_meta
 from sslnbv.planners.base import PlannerSpec, check_planner
 from sslnbv.spec import build_specs, recorded
@@ -112,7 +111,7 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
     """Check everything and plan the episodes of :func:`run_evaluation`, running none."""
     planner = PlannerSpec(planner) if isinstance(planner, str) else planner
     check_planner(planner.name)
-    scenario = with_views(scenario, config.views)
+    scenario = scenario.with_views(config.views)  # its hash in the job key: views too
     if config.dataset is not None:
         read_dataset_meta(config.dataset)  # fails clearly when it is not a dataset
     sets = fold_sets(scenario, config.folds, config.plants)
@@ -151,16 +150,6 @@ def prepare_evaluation(scenario: Scenario, planner: PlannerSpec | str, out_dir: 
                    journal, run_dir=run_dir, target=target, segmentation=factory.segmentation)
 
 
-def with_views(scenario: Scenario, views: int | None) -> Scenario:
-    """``scenario`` with cycles of ``views`` views (itself for None)."""
-    if views is None:
-        return scenario
-    if views > scenario.n_candidates:
-        raise ValueError(f"views must be at most {scenario.n_candidates} (the scenario's "
-                         f"candidates), got {views}")
-    return dataclasses.replace(scenario, n_views=views)
-
-
 RESULT_FILES = (JOURNAL_NAME, "summary.json", "runs.csv", "recon_ratio.png",
                 "recon_distance.png", "compare.png")
 """What an evaluation writes into its directory: what ``overwrite`` replaces."""
@@ -191,8 +180,6 @@ def _job_key(scenario: Scenario, planner: PlannerSpec, config: EvalConfig,
     """What fixes the records of every fold of a job (the fields recorded as ``key``):
     a rerun that differs in any of it starts afresh."""
     world = hashlib.sha256(repr(scenario).encode()).hexdigest()
-    from sslnbv.learning.train import git_commit
-
     return {"scenario": world, "code": git_commit(), "planner": planner.name,
             **recorded(planner, "key"),
             **recorded(config, "key"), "label": label}

@@ -33,11 +33,11 @@ class EvalConfig(Spec):
     """Folds to run, e.g. 1,3 (default: all of the scenario's)."""
     reps: int = option(50, low=1)
     """Cycles per fold."""
+    views: int | None = option(None, low=1)
+    """Views a cycle, the start view included (default: the scenario's n, 10 in S1 and
+    S2, 15 in RW)."""
     plants: tuple[str, ...] | None = option(None, parse=items)
     """Test plants instead of the folds' (ids or mesh files): one fold of these."""
-    views: int | None = option(None, low=1)
-    """Views per cycle, the start view included (default: the scenario's n, 10 in S1 and
-    S2); more shows what longer cycles reach, e.g. every candidate."""
     dataset: Path | None = option(None, record="both")
     """Replay this pre-collected dataset instead of simulating."""
     seed: int = option(0, low=0, record="both")

@@ -24,14 +24,14 @@ PC-NBV (predicted IG), Voxel-NBV (its gain), the oracles (true values). With
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from sslnbv.env.cycle import CycleState
+from sslnbv.env.cycle import CycleState, view_lines
 from sslnbv.env.factory import CycleFactory
 from sslnbv.evaluation.harness import Episode, plan_episodes, start_episode
 from sslnbv.evaluation.protocol import Show
@@ -90,7 +90,7 @@ def show_cycle(scenario: Scenario, show: Show, planner: str, out_dir: Path,
     plant, seed, rerun = show.plant, show.seed, show.rerun
     if rerun is not None:
         rerun_module()  # fail before any work
-    scenario = _with_views(scenario, show.views)
+    scenario = scenario.with_views(show.views)
     chosen = _planner(planner, checkpoint)
     factory = CycleFactory(scenario, (plant,), units=show.units)
     factory.check_plants()
@@ -103,15 +103,6 @@ def show_cycle(scenario: Scenario, show: Show, planner: str, out_dir: Path,
         result = describe(shown, scenario, pictures, checkpoint, seed, rerun)
         atomic_write_text(Path(out_dir) / "show.json", json.dumps(result, indent=1))
     return result
-
-
-def _with_views(scenario: Scenario, views: int | None) -> Scenario:
-    if views is None:
-        return scenario
-    if not 1 <= views <= scenario.n_candidates:
-        raise ValueError(f"views must be between 1 and {scenario.n_candidates} (the "
-                         f"scenario's candidates), got {views}")
-    return replace(scenario, n_views=views)
 
 
 def _planner(name: str, checkpoint: Path | None) -> Planner:
@@ -170,6 +161,15 @@ def describe(shown: ShownCycle, scenario: Scenario, pictures: dict[str, str],
                              for g in shown.gains],
         "pictures": pictures, "rerun": str(rerun) if rerun else None,
     }
+
+
+def show_lines(result: dict, out_dir: Path) -> list[str]:
+    """A :func:`show_cycle` result for a reader: a line per view, then what was written."""
+    heads = [f"view {i + 1:2d}: candidate {v:3d}   " for i, v in enumerate(result["views"])]
+    rerun = f"; recording {result['rerun']}" if result["rerun"] else ""
+    return [*view_lines(heads, result["ig"], result["recon_ratio"]),
+            f"pictures written to {out_dir}: {', '.join(result['pictures'].values())}, "
+            f"show.json{rerun}"]
 
 
 def _number(x: float) -> float | None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import re
 import time
 import uuid
 from collections.abc import Callable, Sequence
@@ -14,7 +13,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from sslnbv.env.factory import CycleFactory
-from sslnbv.files import RunDirectory
+from sslnbv.files import RunDirectory, git_commit
 from sslnbv.learning.actors import ActorConfig, train_actors
 from sslnbv.learning.checkpoint import (
     CHECKPOINT_NAME,
@@ -48,17 +47,19 @@ RUN_OUTPUTS = (*RUN_FILES, "checkpoint-*.pt")
 """Every file a run writes, its snapshots included: what ``overwrite`` replaces."""
 
 
-def train_method(method: str, scenario: Scenario, out_dir: Path,
-                 actors: ActorConfig | None = None, **options: Any) -> dict:
-    """Train ``method`` and return a summary (iterations, annotations, checkpoint, time);
-    ``options`` are the fields of :class:`TrainSpec`.
+def train_method(o: TrainSpec, scenario: Scenario, out_dir: Path,
+                 actors: ActorConfig | None = None) -> dict:
+    """Train the run ``o`` describes and return a summary (iterations, annotations,
+    checkpoint, time: :func:`train_line` reads it).
 
     ``out_dir`` is held by this process for the run (:class:`~sslnbv.files.RunDirectory`);
     a run already in it is replaced only with ``overwrite`` and continued with ``resume``.
-    ``actors``: SSL-NBV with k robots feeding one learner (:mod:`~sslnbv.learning.actors`).
+    ``actors``: SSL-NBV with k robots feeding one learner (:mod:`~sslnbv.learning.actors`;
+    none or 0 actors: the sequential loop).
     """
-    o = TrainSpec(method=method, **options)
-    init = o.init
+    method, init = o.method, o.init
+    if actors is not None and actors.actors == 0:
+        actors = None
     if init is not None and not resolve_checkpoint(init).is_file():
         raise FileNotFoundError(f"init checkpoint not found: {init}")
     if o.dataset is not None:
@@ -134,6 +135,12 @@ def train_method(method: str, scenario: Scenario, out_dir: Path,
             path = trainer(factory, out_dir, o.seed, init_checkpoint=init, resume=o.resume,
                            progress=progress, provenance=record)
     return _summary(method, scenario, run_fold, o.preset, train_plants, path, t0)
+
+
+def train_line(summary: dict) -> str:
+    """A :func:`train_method` summary in one line."""
+    return (f"{summary['method']}: {summary['iterations']} iterations, "
+            f"{summary['annotations']} annotations, checkpoint {summary['checkpoint']}")
 
 
 def _label_settings(o: TrainSpec) -> dict[str, Any]:
@@ -289,30 +296,6 @@ def _text(value: object) -> str:
     if isinstance(value, list):
         return ",".join(map(str, value)) or "none"
     return repr(value)
-
-
-def git_commit() -> str | None:
-    """The commit of the code this package runs from: its git checkout's HEAD, else the
-    one ``git archive`` stamped into the package (a copy of ``src`` outside git)."""
-    import subprocess
-
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             cwd=Path(__file__).parent, timeout=5, check=True)
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return stamped_commit(Path(__file__).resolve().parents[1] / COMMIT_STAMP)
-
-
-COMMIT_STAMP = "COMMIT"
-"""File of the package that ``git archive`` fills with the commit (``export-subst`` in
-``.gitattributes``); in a checkout it holds the unexpanded placeholder."""
-
-
-def stamped_commit(path: Path) -> str | None:
-    """The commit in a stamp file, or None where it is missing or unexpanded."""
-    text = path.read_text().strip() if path.is_file() else ""
-    return text if re.fullmatch(r"[0-9a-f]{40}", text) else None
 
 
 def prepare_run_dir(out_dir: Path, resume: bool, overwrite: bool, n_candidates: int) -> None:
