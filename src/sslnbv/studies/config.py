@@ -41,8 +41,8 @@ class Experiment(Spec):
 
 @dataclass(frozen=True)
 class DemoConfig(Spec):
-    """What the demo runs; the defaults fit in 4 minutes on two cores (`make demo` after
-    set-up; about half of it the planners' 120 cycles, in one pool of two workers)."""
+    """What the demo runs; the defaults took 219 s on a quiet 2-core AMD EPYC (`make demo`
+    after set-up: the planners' 100 cycles in one pool of two workers, 140 s of it)."""
 
     seed: int = option(0, low=0)
     """Seed of the run."""
@@ -52,10 +52,11 @@ class DemoConfig(Spec):
     """The shipped network (:mod:`sslnbv.learning.pretrained`) of S1 fold ``fold``."""
     fold: int = option(1, low=1, cli=False)
     """S1 fold whose test plants the planners meet."""
-    cycles: int = option(30, low=1, cli=False)
-    """Paired cycles per planner (the paper: 50 per fold). On fold 1 the shipped network
-    leads its closest rival, Voxel-NBV, by 0.018 AUC with a paired SD of 0.022 (the demo at 50
-    cycles), so 30 cycles resolve it with p of about 1e-4."""
+    cycles: int = option(25, low=1, cli=False)
+    """Paired cycles per planner (the paper: 50 per fold; fewer, to fit in 4 minutes). On
+    fold 1 the shipped network leads its closest rival, Voxel-NBV, by 0.018 AUC with a
+    paired SD of 0.022 (the demo at 50 cycles), which 25 cycles resolve with p of about
+    4e-4."""
     baselines: tuple[str, ...] = option(("random", "predefined", "voxel"), cli=False)
     """Classic planners to beat."""
     finetune_iterations: int = option(250, low=1, cli=False)
